@@ -1,0 +1,776 @@
+//! The switching executor (the paper's Fig. 2): rounds of pushing from one
+//! chosen point, and episodes of rounds until the object reaches its goal.
+//!
+//! A [`Round`]: the [`Selector`] picks a push point; the pusher relocates to
+//! it ([`crate::relocation`]); then, for SP-MPC, the MPC of eq. 10 pushes
+//! from it inside the round's MCR, re-solved every control step on the
+//! measured pose, until the goal is reached, the measured CoM leaves the
+//! MCR, progress stalls, the contact drifts away from the point, or the
+//! round's step limit. For SP-PP (Sec. 4.1) the round is one open-loop push
+//! primitive. An [`Episode`] is rounds until success (DESIGN.md point 9:
+//! ‖Δp‖ < 0.015 m and |Δθ| < 2.5°), out of workspace, or 70 decisions.
+//!
+//! Positions in the MPC and the MCR are those of the CoM (eq. 1 moves the
+//! CoM); success and the reward use the pose of {B}, the paper's state.
+
+use crate::geometry::{Pose, wrap_angle};
+use crate::mcr::{Mcr, McrParams};
+use crate::mpc::{MpcConfig, MpcController};
+use crate::object::{Object, PushPoint};
+use crate::relocation::{self, RelocationMode};
+use crate::sim::{SimConfig, Simulator};
+use nalgebra::{Point2, Vector2};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+
+/// Errors of the executor (configuration and set-up, never a solver hiccup:
+/// those end a round and are reported in it).
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum ExecError {
+    #[error("{field}: {message}")]
+    BadConfig { field: &'static str, message: String },
+    #[error(transparent)]
+    Sim(#[from] crate::error::SimError),
+    #[error("selector: chose push point {0}, which this object does not have")]
+    BadChoice(u32),
+    #[error("selector: {0}")]
+    Selector(String),
+}
+
+/// Which switching-pushing method runs the rounds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// The paper's method: MPC from the chosen point inside its MCR.
+    #[default]
+    SpMpc,
+    /// The primitive baseline of Sec. 4.1: fixed open-loop pushes.
+    SpPp,
+}
+
+/// Why a round ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RoundEnd {
+    Goal,
+    LeftMcr,
+    Stalled,
+    StepLimit,
+    /// The contact slid farther than `max_contact_drift` from the point.
+    ContactLost,
+    /// The MPC reported a failure; the pusher halted.
+    SolverFailed,
+    OutOfWorkspace,
+    /// A planar pusher found no path to the point.
+    Unreachable,
+    /// The SP-PP primitive was executed.
+    PrimitiveDone,
+}
+
+impl RoundEnd {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            RoundEnd::Goal => "goal",
+            RoundEnd::LeftMcr => "left_mcr",
+            RoundEnd::Stalled => "stalled",
+            RoundEnd::StepLimit => "step_limit",
+            RoundEnd::ContactLost => "contact_lost",
+            RoundEnd::SolverFailed => "solver_failed",
+            RoundEnd::OutOfWorkspace => "out_of_workspace",
+            RoundEnd::Unreachable => "unreachable",
+            RoundEnd::PrimitiveDone => "primitive_done",
+        }
+    }
+}
+
+/// Why an episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EpisodeEnd {
+    Success,
+    OutOfWorkspace,
+    DecisionLimit,
+}
+
+/// Executor settings. Defaults follow the paper where it gives a value.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ExecConfig {
+    pub method: Method,
+    pub mpc: MpcConfig,
+    pub mcr: McrParams,
+    pub sim: SimConfig,
+    pub relocation: RelocationMode,
+    /// Position success threshold (m), "Testing Details": 0.015.
+    pub goal_position: f64,
+    /// Angle success threshold (rad), "Testing Details": 0.0436 (2.5°).
+    pub goal_angle: f64,
+    /// Most decisions (rounds) in an episode, "Testing Details": 70.
+    pub max_decisions: usize,
+    /// Most MPC steps in one round.
+    pub round_steps: usize,
+    /// A round stalls when the error has not dropped by `stall_progress`
+    /// (m, angle weighted by the object's length) in this many steps.
+    pub stall_steps: usize,
+    pub stall_progress: f64,
+    /// A round ends when the contact is this far from its push point (m).
+    pub max_contact_drift: f64,
+    /// Pusher speed while pushing and relocating (m/s), for simulated time.
+    pub pusher_speed: f64,
+    /// SP-PP rotation primitive length (Sec. 4.1: 0.025 m).
+    pub rotation_primitive: f64,
+}
+
+impl Default for ExecConfig {
+    fn default() -> Self {
+        ExecConfig {
+            method: Method::SpMpc,
+            mpc: MpcConfig::default(),
+            mcr: McrParams::default(),
+            sim: SimConfig::default(),
+            relocation: RelocationMode::default(),
+            goal_position: 0.015,
+            goal_angle: 0.0436,
+            max_decisions: 70,
+            round_steps: 40,
+            stall_steps: 5,
+            stall_progress: 0.001,
+            max_contact_drift: 0.01,
+            pusher_speed: 0.05,
+            rotation_primitive: 0.025,
+        }
+    }
+}
+
+fn bad(field: &'static str, message: impl Into<String>) -> ExecError {
+    ExecError::BadConfig {
+        field,
+        message: message.into(),
+    }
+}
+
+impl ExecConfig {
+    pub fn validate(&self) -> Result<(), ExecError> {
+        self.sim.validate()?;
+        let pos = |field: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(bad(field, format!("must be positive, got {v}")))
+            }
+        };
+        pos("goal_position", self.goal_position)?;
+        pos("goal_angle", self.goal_angle)?;
+        pos("pusher_speed", self.pusher_speed)?;
+        pos("rotation_primitive", self.rotation_primitive)?;
+        pos("max_contact_drift", self.max_contact_drift)?;
+        if !(self.stall_progress.is_finite() && self.stall_progress >= 0.0) {
+            return Err(bad("stall_progress", "must be finite and not negative"));
+        }
+        if !(1..=1000).contains(&self.max_decisions) {
+            return Err(bad(
+                "max_decisions",
+                format!("must be 1..=1000, got {}", self.max_decisions),
+            ));
+        }
+        if !(1..=10_000).contains(&self.round_steps) {
+            return Err(bad(
+                "round_steps",
+                format!("must be 1..=10000, got {}", self.round_steps),
+            ));
+        }
+        if self.stall_steps == 0 {
+            return Err(bad("stall_steps", "must be at least 1"));
+        }
+        if let RelocationMode::Lift { height } = self.relocation
+            && !(height.is_finite() && height >= 0.0)
+        {
+            return Err(bad("relocation.height", "must be finite and not negative"));
+        }
+        let k = self.mcr;
+        if !(k.k > 0.0 && k.k <= 1.0 && k.r_min > 0.0 && k.margin >= 0.0 && k.r_min.is_finite() && k.margin.is_finite())
+        {
+            return Err(bad("mcr", "need 0 < k <= 1, r_min > 0, margin >= 0"));
+        }
+        Ok(())
+    }
+}
+
+/// One recorded state of an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TrajectoryPoint {
+    /// Simulated time (s).
+    pub t: f64,
+    /// True pose of {B}.
+    pub pose: [f64; 3],
+    /// Pusher disk centre in {W}.
+    pub pusher: [f64; 2],
+    /// Index of the round (0-based).
+    pub round: usize,
+}
+
+/// One round of an episode.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Round {
+    pub point: u32,
+    pub steps: usize,
+    pub end: RoundEnd,
+    /// Pusher travel to reach the point (m).
+    pub relocation_distance: f64,
+    /// Pusher travel while pushing (m).
+    pub push_distance: f64,
+    /// Measured pose of {B} at the round's start and end.
+    pub start: [f64; 3],
+    pub finish: [f64; 3],
+    /// The round's MCR (SP-MPC only), for drawing: centre and `S`.
+    #[serde(skip)]
+    pub mcr: Option<Mcr>,
+    /// The pusher's relocation path in {W} (for drawing).
+    #[serde(skip)]
+    pub relocation_path: Vec<[f64; 2]>,
+}
+
+/// The outcome and metrics of one episode.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Episode {
+    pub success: bool,
+    pub end: EpisodeEnd,
+    pub decisions: usize,
+    pub control_steps: usize,
+    /// Rounds whose point differs from the previous round's.
+    pub switches: usize,
+    /// Path length of the {B} origin (m).
+    pub path_length: f64,
+    /// Σ|Δθ| (rad).
+    pub angle_path: f64,
+    /// Pusher travel, relocation included (m).
+    pub pusher_travel: f64,
+    /// Simulated time at the configured pusher speed (s).
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    /// MPC solve times (µs).
+    pub mpc_solve_us: SolveStats,
+    pub final_pose: [f64; 3],
+    pub goal: [f64; 3],
+    pub rounds: Vec<Round>,
+    pub trajectory: Vec<TrajectoryPoint>,
+}
+
+/// Median and maximum of the MPC solve times.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct SolveStats {
+    pub median: f64,
+    pub max: f64,
+    pub count: usize,
+}
+
+impl SolveStats {
+    fn from(times: &mut [Duration]) -> SolveStats {
+        if times.is_empty() {
+            return SolveStats::default();
+        }
+        times.sort();
+        let us = |d: Duration| d.as_secs_f64() * 1e6;
+        SolveStats {
+            median: us(times[times.len() / 2]),
+            max: us(times[times.len() - 1]),
+            count: times.len(),
+        }
+    }
+}
+
+/// What a selector sees when it decides.
+#[derive(Debug, Clone, Copy)]
+pub struct DecisionState<'a> {
+    pub object: &'a Object,
+    /// Measured pose of {B}.
+    pub pose: Pose,
+    pub goal: Pose,
+    /// 0-based decision index in the episode.
+    pub decision: usize,
+    /// The previous round's point.
+    pub previous: Option<u32>,
+    /// The pusher's disk centre in {W}; `None` before the first round.
+    pub pusher: Option<Point2<f64>>,
+}
+
+/// A push-point selection policy π(s) (Sec. 3.3).
+pub trait Selector {
+    fn name(&self) -> String;
+    /// Picks a push point id of `state.object`.
+    fn select(&mut self, state: &DecisionState<'_>, exec: &Executor) -> Result<u32, ExecError>;
+}
+
+/// Always the same point.
+pub struct FixedSelector(pub u32);
+
+impl Selector for FixedSelector {
+    fn name(&self) -> String {
+        format!("fixed:{}", self.0)
+    }
+    fn select(&mut self, _: &DecisionState<'_>, _: &Executor) -> Result<u32, ExecError> {
+        Ok(self.0)
+    }
+}
+
+/// A uniformly random point, seeded.
+pub struct RandomSelector(ChaCha8Rng);
+
+impl RandomSelector {
+    pub fn new(seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(7);
+        RandomSelector(rng)
+    }
+}
+
+impl Selector for RandomSelector {
+    fn name(&self) -> String {
+        "random".into()
+    }
+    fn select(&mut self, state: &DecisionState<'_>, _: &Executor) -> Result<u32, ExecError> {
+        let pts = state.object.push_points();
+        Ok(pts[self.0.random_range(0..pts.len())].id)
+    }
+}
+
+/// The model-based oracle: simulates one round from every point with the
+/// nominal model (no noise, nominal μ_c and h, the measured pose) and takes
+/// the point whose round ends closest to the goal.
+pub struct GreedySelector;
+
+impl Selector for GreedySelector {
+    fn name(&self) -> String {
+        "greedy".into()
+    }
+    fn select(&mut self, state: &DecisionState<'_>, exec: &Executor) -> Result<u32, ExecError> {
+        let mut best: Option<(f64, u32)> = None;
+        for pp in state.object.push_points() {
+            if !exec.reachable(state, pp.id) {
+                continue;
+            }
+            let end = exec.lookahead(state.pose, state.goal, pp.id)?;
+            let cost = exec.error(&end, &state.goal);
+            if best.is_none_or(|(c, _)| cost < c) {
+                best = Some((cost, pp.id));
+            }
+        }
+        best.map(|(_, id)| id)
+            .ok_or_else(|| ExecError::Selector("the object has no push points".into()))
+    }
+}
+
+/// Runs rounds and episodes for one object with one configuration.
+pub struct Executor {
+    object: Object,
+    config: ExecConfig,
+    /// Characteristic length weighting angle errors (m): the radius of
+    /// gyration of the footprint about the CoM.
+    length: f64,
+}
+
+/// State threaded through one episode.
+struct Run<'s> {
+    sim: &'s mut Simulator,
+    trajectory: Vec<TrajectoryPoint>,
+    solve_times: Vec<Duration>,
+    control_steps: usize,
+    sim_time: f64,
+    pusher_travel: f64,
+    record: bool,
+}
+
+impl Run<'_> {
+    fn record(&mut self, round: usize) {
+        if self.record {
+            let p = self.sim.pusher();
+            self.trajectory.push(TrajectoryPoint {
+                t: self.sim_time,
+                pose: self.sim.pose().as_array(),
+                pusher: [p.x, p.y],
+                round,
+            });
+        }
+    }
+}
+
+impl Executor {
+    pub fn new(object: Object, config: ExecConfig) -> Result<Executor, ExecError> {
+        config.validate()?;
+        let m = object.polygon().second_moments();
+        let length = (m.polar() / object.polygon().area()).sqrt();
+        Ok(Executor { object, config, length })
+    }
+
+    pub fn object(&self) -> &Object {
+        &self.object
+    }
+
+    pub fn config(&self) -> &ExecConfig {
+        &self.config
+    }
+
+    /// Characteristic length (m) that weights angle errors.
+    pub fn length(&self) -> f64 {
+        self.length
+    }
+
+    /// Pose error `‖Δp‖ + ℓ |Δθ|` of {B} against the goal (m).
+    pub fn error(&self, pose: &Pose, goal: &Pose) -> f64 {
+        let dp = ((pose.x - goal.x).powi(2) + (pose.y - goal.y).powi(2)).sqrt();
+        dp + self.length * wrap_angle(pose.theta - goal.theta).abs()
+    }
+
+    /// Whether `pose` meets the success thresholds.
+    pub fn at_goal(&self, pose: &Pose, goal: &Pose) -> bool {
+        let dp = ((pose.x - goal.x).powi(2) + (pose.y - goal.y).powi(2)).sqrt();
+        dp < self.config.goal_position && wrap_angle(pose.theta - goal.theta).abs() < self.config.goal_angle
+    }
+
+    /// The CoM state (x, y, θ) in {W} of a pose of {B}.
+    pub fn com_state(&self, pose: &Pose) -> [f64; 3] {
+        let c = pose.to_world(self.object.com());
+        [c.x, c.y, pose.theta]
+    }
+
+    fn push_point(&self, id: u32) -> Result<&PushPoint, ExecError> {
+        self.object.push_point(id).ok_or(ExecError::BadChoice(id))
+    }
+
+    /// Whether the pusher can relocate to point `id` from where it is (a
+    /// lifting pusher always can; a planar one needs a path around).
+    pub fn reachable(&self, state: &DecisionState<'_>, id: u32) -> bool {
+        let (Some(pusher), RelocationMode::Planar) = (state.pusher, self.config.relocation) else {
+            return true;
+        };
+        let Some(pp) = self.object.push_point(id) else {
+            return false;
+        };
+        let r = self.config.sim.pusher_radius.unwrap_or(self.object.pusher_radius());
+        relocation::plan(
+            self.object.polygon(),
+            r,
+            state.pose.to_body(pusher),
+            pp.pusher_centre(r),
+            RelocationMode::Planar,
+        )
+        .is_some()
+    }
+
+    /// The pose one round from point `id` ends at under the nominal model,
+    /// starting from `pose` with the pusher already at the point.
+    pub fn lookahead(&self, pose: Pose, goal: Pose, id: u32) -> Result<Pose, ExecError> {
+        let nominal = SimConfig {
+            noise: Default::default(),
+            randomization: Default::default(),
+            ..self.config.sim
+        };
+        let mut sim = Simulator::new(&self.object, nominal, 0)?;
+        sim.reset_at_push_point(&self.object, pose, id)?;
+        let mut run = Run {
+            sim: &mut sim,
+            trajectory: Vec::new(),
+            solve_times: Vec::new(),
+            control_steps: 0,
+            sim_time: 0.0,
+            pusher_travel: 0.0,
+            record: false,
+        };
+        self.push_from(&mut run, goal, id, 0)?;
+        Ok(run.sim.pose())
+    }
+
+    /// Runs one simulated episode from `start` to `goal`, with per-episode
+    /// randomness (noise, μ_c, h) from `seed`.
+    pub fn run_episode(
+        &self,
+        start: Pose,
+        goal: Pose,
+        selector: &mut dyn Selector,
+        seed: u64,
+    ) -> Result<Episode, ExecError> {
+        let mut sim = Simulator::new(&self.object, self.config.sim, seed)?;
+        // The pusher starts at the first chosen point; it begins lifted
+        // above it, so the first relocation is free.
+        sim.reset(start, Point2::new(1e3, 1e3))?;
+        self.run_episode_in(&mut sim, goal, selector, true)
+    }
+
+    /// Runs an episode in a prepared simulator (object placed, pusher
+    /// anywhere clear of it).
+    pub fn run_episode_in(
+        &self,
+        sim: &mut Simulator,
+        goal: Pose,
+        selector: &mut dyn Selector,
+        record: bool,
+    ) -> Result<Episode, ExecError> {
+        let wall = Instant::now();
+        let mut run = Run {
+            sim,
+            trajectory: Vec::new(),
+            solve_times: Vec::new(),
+            control_steps: 0,
+            sim_time: 0.0,
+            pusher_travel: 0.0,
+            record,
+        };
+        let mut rounds: Vec<Round> = Vec::new();
+        let mut previous: Option<u32> = None;
+        let mut end = EpisodeEnd::DecisionLimit;
+        // The first record is made when the pusher reaches the first point.
+        let mut measured = run.sim.measured_pose();
+        for decision in 0..self.config.max_decisions {
+            if self.at_goal(&measured, &goal) {
+                end = EpisodeEnd::Success;
+                break;
+            }
+            if run.sim.out_of_workspace() {
+                end = EpisodeEnd::OutOfWorkspace;
+                break;
+            }
+            let pusher = previous.map(|_| run.sim.pusher());
+            let state = DecisionState {
+                object: &self.object,
+                pose: measured,
+                goal,
+                decision,
+                previous,
+                pusher,
+            };
+            let id = selector.select(&state, self)?;
+            let round = self.run_round(&mut run, measured, goal, id, decision, previous.is_none())?;
+            measured = Pose::new(round.finish[0], round.finish[1], round.finish[2]);
+            previous = Some(id);
+            rounds.push(round);
+        }
+        if end == EpisodeEnd::DecisionLimit {
+            if self.at_goal(&measured, &goal) {
+                end = EpisodeEnd::Success;
+            } else if run.sim.out_of_workspace() {
+                end = EpisodeEnd::OutOfWorkspace;
+            }
+        }
+        let switches = rounds.windows(2).filter(|w| w[0].point != w[1].point).count();
+        let (mut path_length, mut angle_path) = (0.0, 0.0);
+        for w in run.trajectory.windows(2) {
+            path_length += ((w[1].pose[0] - w[0].pose[0]).powi(2) + (w[1].pose[1] - w[0].pose[1]).powi(2)).sqrt();
+            angle_path += wrap_angle(w[1].pose[2] - w[0].pose[2]).abs();
+        }
+        let mpc_solve_us = SolveStats::from(&mut run.solve_times);
+        Ok(Episode {
+            success: end == EpisodeEnd::Success,
+            end,
+            decisions: rounds.len(),
+            control_steps: run.control_steps,
+            switches,
+            path_length,
+            angle_path,
+            pusher_travel: run.pusher_travel,
+            sim_time_s: run.sim_time,
+            wall_time_s: wall.elapsed().as_secs_f64(),
+            mpc_solve_us,
+            final_pose: run.sim.pose().as_array(),
+            goal: goal.as_array(),
+            rounds,
+            trajectory: run.trajectory,
+        })
+    }
+
+    /// Relocates the pusher to point `id`, then pushes from it.
+    fn run_round(
+        &self,
+        run: &mut Run<'_>,
+        measured: Pose,
+        goal: Pose,
+        id: u32,
+        index: usize,
+        first: bool,
+    ) -> Result<Round, ExecError> {
+        let pp = *self.push_point(id)?;
+        let pose = run.sim.pose();
+        let r = run.sim.pusher_radius();
+        // Relocation is planned on the measured pose but executed on the
+        // true one: the disk is placed where the cell would put it.
+        let target_body = pp.pusher_centre(r);
+        let from_body = measured.to_body(run.sim.pusher());
+        let mut relocation_path = Vec::new();
+        let mut relocation_distance = 0.0;
+        if !first {
+            let mode = self.config.relocation;
+            let Some(path) = relocation::plan(self.object.polygon(), r, from_body, target_body, mode) else {
+                let m = measured.as_array();
+                return Ok(Round {
+                    point: id,
+                    steps: 0,
+                    end: RoundEnd::Unreachable,
+                    relocation_distance: 0.0,
+                    push_distance: 0.0,
+                    start: m,
+                    finish: m,
+                    mcr: None,
+                    relocation_path,
+                });
+            };
+            relocation_distance = path.distance;
+            relocation_path = path
+                .waypoints
+                .iter()
+                .map(|p| {
+                    let w = measured.to_world(*p);
+                    [w.x, w.y]
+                })
+                .collect();
+        }
+        // Place the pusher touching the point (on the true pose: a real
+        // cell moves until contact).
+        run.sim.place_pusher(pose.to_world(target_body))?;
+        run.pusher_travel += relocation_distance;
+        run.sim_time += relocation_distance / self.config.pusher_speed;
+        run.record(index);
+        let start = measured;
+        let (steps, end, push_distance, mcr) = self.push_from(run, goal, id, index)?;
+        let finish = run.sim.measured_pose();
+        Ok(Round {
+            point: id,
+            steps,
+            end,
+            relocation_distance,
+            push_distance,
+            start: start.as_array(),
+            finish: finish.as_array(),
+            mcr,
+            relocation_path,
+        })
+    }
+
+    /// Pushes from point `id` (the pusher touching it) until the round ends.
+    /// Returns (steps, end, push distance, MCR).
+    fn push_from(
+        &self,
+        run: &mut Run<'_>,
+        goal: Pose,
+        id: u32,
+        index: usize,
+    ) -> Result<(usize, RoundEnd, f64, Option<Mcr>), ExecError> {
+        let pp = *self.push_point(id)?;
+        match self.config.method {
+            Method::SpPp => {
+                let (d, end) = self.primitive(run, &pp, goal, index)?;
+                Ok((1, end, d, None))
+            }
+            Method::SpMpc => self.mpc_round(run, &pp, goal, index),
+        }
+    }
+
+    /// SP-PP (Sec. 4.1): points #1–#4 push along the direction from the
+    /// point to the CoM by the ∞-norm of the position error; #5 and #6 push
+    /// perpendicular to it (the side that presses into the object) by
+    /// 0.025 m. Open loop: one straight pusher move.
+    fn primitive(
+        &self,
+        run: &mut Run<'_>,
+        pp: &PushPoint,
+        goal: Pose,
+        index: usize,
+    ) -> Result<(f64, RoundEnd), ExecError> {
+        let measured = run.sim.measured_pose();
+        let to_com = self.object.com() - pp.position;
+        let dir_body = to_com.try_normalize(1e-12).unwrap_or(pp.normal);
+        let (dir_body, dist) = if pp.id <= 4 {
+            let err = ((measured.x - goal.x).abs()).max((measured.y - goal.y).abs());
+            (dir_body, err)
+        } else {
+            let p = Vector2::new(-dir_body.y, dir_body.x);
+            let p = if p.dot(&pp.normal) >= 0.0 { p } else { -p };
+            (p, self.config.rotation_primitive)
+        };
+        let d_world = measured.vec_to_world(dir_body) * dist;
+        // Executed in 1 cm segments so the trajectory is recorded.
+        let n = ((dist / 0.01).ceil() as usize).max(1);
+        for _ in 0..n {
+            let seg = d_world / n as f64;
+            run.sim.step(seg, seg.norm() / self.config.pusher_speed)?;
+            run.sim_time += seg.norm() / self.config.pusher_speed;
+            run.pusher_travel += seg.norm();
+            run.control_steps += 1;
+            run.record(index);
+            if run.sim.out_of_workspace() {
+                return Ok((dist, RoundEnd::OutOfWorkspace));
+            }
+        }
+        Ok((dist, RoundEnd::PrimitiveDone))
+    }
+
+    fn mpc_round(
+        &self,
+        run: &mut Run<'_>,
+        pp: &PushPoint,
+        goal: Pose,
+        index: usize,
+    ) -> Result<(usize, RoundEnd, f64, Option<Mcr>), ExecError> {
+        let c = pp.position - self.object.com();
+        let mut mpc_config = self.config.mpc;
+        mpc_config.mu_c = self.config.sim.mu_c;
+        let mut mpc = match MpcController::new(mpc_config, c, pp.normal, self.object.limit_surface()) {
+            Ok(m) => m,
+            Err(_) => return Ok((0, RoundEnd::SolverFailed, 0.0, None)),
+        };
+        let target = self.com_state(&goal);
+        let mut measured = run.sim.measured_pose();
+        let start_com = self.com_state(&measured);
+        let mcr = Mcr::for_round(
+            Point2::new(start_com[0], start_com[1]),
+            Point2::new(target[0], target[1]),
+            &self.config.mcr,
+        );
+        let mut history = vec![self.error(&measured, &goal)];
+        let mut pushed = 0.0;
+        for step in 0..self.config.round_steps {
+            let com = self.com_state(&measured);
+            let sol = match mpc.solve(com, target, &mcr) {
+                Ok(s) => s,
+                Err(_) => return Ok((step, RoundEnd::SolverFailed, pushed, Some(mcr))),
+            };
+            run.solve_times.push(sol.solve_time);
+            let u = sol.u.first().copied().unwrap_or_else(Vector2::zeros);
+            if !(u.x.is_finite() && u.y.is_finite()) {
+                return Ok((step, RoundEnd::SolverFailed, pushed, Some(mcr)));
+            }
+            let d = measured.vec_to_world(u);
+            let len = d.norm();
+            run.sim.step(d, len / self.config.pusher_speed)?;
+            run.sim_time += len / self.config.pusher_speed;
+            run.pusher_travel += len;
+            pushed += len;
+            run.control_steps += 1;
+            run.record(index);
+            measured = run.sim.measured_pose();
+            if run.sim.out_of_workspace() {
+                return Ok((step + 1, RoundEnd::OutOfWorkspace, pushed, Some(mcr)));
+            }
+            if self.at_goal(&measured, &goal) {
+                return Ok((step + 1, RoundEnd::Goal, pushed, Some(mcr)));
+            }
+            let com = self.com_state(&measured);
+            if !mcr.contains(Point2::new(com[0], com[1])) {
+                return Ok((step + 1, RoundEnd::LeftMcr, pushed, Some(mcr)));
+            }
+            let contact = measured.to_body(run.sim.pusher());
+            if (contact - pp.pusher_centre(run.sim.pusher_radius())).norm() > self.config.max_contact_drift {
+                return Ok((step + 1, RoundEnd::ContactLost, pushed, Some(mcr)));
+            }
+            history.push(self.error(&measured, &goal));
+            let k = self.config.stall_steps;
+            if history.len() > k {
+                let then = history[history.len() - 1 - k];
+                if then - history[history.len() - 1] < self.config.stall_progress {
+                    return Ok((step + 1, RoundEnd::Stalled, pushed, Some(mcr)));
+                }
+            }
+        }
+        Ok((self.config.round_steps, RoundEnd::StepLimit, pushed, Some(mcr)))
+    }
+}

@@ -1,0 +1,56 @@
+//! `switchpush`: the command line. Argument parsing and wiring only; the
+//! science lives in `switchpush-core`, the drawings in `switchpush-viz`.
+
+mod args;
+mod cmd;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "switchpush", version, about = "Switching-push-point planning for planar pushing", long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the built-in objects, or show one (or a custom object file).
+    Objects(cmd::objects::ObjectsArgs),
+    /// Push an object at constant velocity in the quasi-static simulator.
+    Sim(cmd::sim::SimArgs),
+    /// Run one simulated switching-push episode (SP-MPC or SP-PP).
+    Episode(cmd::episode::EpisodeArgs),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if e.use_stderr() => {
+            // One line naming what is wrong, not a page of usage.
+            let text = e.to_string();
+            let line = text
+                .lines()
+                .find(|l| !l.trim().is_empty())
+                .unwrap_or("error: bad arguments");
+            eprintln!("{line}");
+            return std::process::ExitCode::from(2);
+        }
+        Err(e) => {
+            let _ = e.print();
+            return std::process::ExitCode::SUCCESS;
+        }
+    };
+    let result = match cli.command {
+        Command::Objects(a) => cmd::objects::run(a),
+        Command::Sim(a) => cmd::sim::run(a),
+        Command::Episode(a) => cmd::episode::run(a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,266 @@
+//! The `switchpush` command line, run as a user would: output shapes and
+//! values, and one-line errors with a non-zero exit for bad input.
+
+use serde_json::Value;
+use std::process::{Command, Output};
+
+fn switchpush(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_switchpush"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn stdout_json(out: &Output) -> Value {
+    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("stdout is JSON")
+}
+
+/// Asserts a failed run printed exactly one line to stderr containing `needle`.
+fn assert_one_line_error(out: &Output, needle: &str) {
+    assert!(!out.status.success(), "expected failure, got success");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err:?}");
+    assert!(err.contains(needle), "{err:?} does not mention {needle:?}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn objects_lists_the_four_paper_objects() {
+    let out = switchpush(&["objects"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for name in ["T", "L", "triangle", "trapezoid"] {
+        assert!(
+            text.lines().any(|l| l.starts_with(&format!("{name} "))),
+            "{name} missing from {text}"
+        );
+    }
+}
+
+#[test]
+fn objects_show_json_has_the_documented_shape() {
+    let v = stdout_json(&switchpush(&["objects", "show", "L", "--json"]));
+    assert_eq!(v["name"], "L");
+    let poly = v["polygon"].as_array().unwrap();
+    assert!(poly.len() >= 6);
+    let com = v["com"].as_array().unwrap();
+    // Table 1: L's CoM is (0.025, -0.025); ours is within 3 mm.
+    let (cx, cy) = (com[0].as_f64().unwrap(), com[1].as_f64().unwrap());
+    assert!(((cx - 0.025).powi(2) + (cy + 0.025).powi(2)).sqrt() <= 0.003);
+    let h = v["h"].as_f64().unwrap();
+    assert!(h > 0.02 && h < 0.06, "h = {h}");
+    let pts = v["push_points"].as_array().unwrap();
+    assert_eq!(pts.len(), 6);
+    for (i, p) in pts.iter().enumerate() {
+        assert_eq!(p["id"].as_u64().unwrap(), i as u64 + 1);
+        let n = p["normal"].as_array().unwrap();
+        let norm = (n[0].as_f64().unwrap().powi(2) + n[1].as_f64().unwrap().powi(2)).sqrt();
+        assert!((norm - 1.0).abs() < 1e-12);
+        assert!(p["x"].is_f64() && p["y"].is_f64());
+    }
+}
+
+#[test]
+fn objects_show_svg_draws_a_file() {
+    let dir = std::env::temp_dir().join(format!("switchpush-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("t.svg");
+    let out = switchpush(&["objects", "show", "T", "--svg", path.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let svg = std::fs::read_to_string(&path).unwrap();
+    assert!(
+        svg.starts_with("<svg") && svg.contains("#6") && svg.contains("CoM"),
+        "{}",
+        &svg[..200.min(svg.len())]
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn sim_json_pushes_through_the_com() {
+    // Push point #3 of the trapezoid is on its bottom edge; pushing straight
+    // up along its normal moves the object up by v·t.
+    let v = stdout_json(&switchpush(&[
+        "sim",
+        "--object",
+        "trapezoid",
+        "--from",
+        "0,0,0",
+        "--push",
+        "3",
+        "--velocity",
+        "0,0.05",
+        "--seconds",
+        "0.4",
+        "--json",
+    ]));
+    let steps = v["steps"].as_array().unwrap();
+    assert_eq!(steps.len(), 41);
+    let last = steps.last().unwrap();
+    assert_eq!(v["final_pose"], last["pose"]);
+    let fp: Vec<f64> = v["final_pose"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    // Not quite through the CoM (x 12 mm vs ~11-14 mm): a little rotation.
+    assert!(fp[1] > 0.015 && fp[1] <= 0.021 && fp[2].abs() < 0.05, "moved {fp:?}");
+    for s in steps {
+        let mode = s["mode"].as_str().unwrap();
+        assert!(["stick", "slide", "separate"].contains(&mode));
+        assert!(s["t"].is_f64() || s["t"].is_u64());
+        assert_eq!(s["pusher"].as_array().unwrap().len(), 2);
+    }
+    assert_eq!(steps[5]["mode"], "stick");
+
+    // Pulling away separates: the object does not move.
+    let v = stdout_json(&switchpush(&[
+        "sim",
+        "--object",
+        "T",
+        "--from",
+        "0.1,-0.1,1",
+        "--push",
+        "1",
+        "--velocity",
+        "0,0.05",
+        "--seconds",
+        "0.2",
+        "--json",
+    ]));
+    assert_eq!(v["final_pose"].as_array().unwrap()[0].as_f64().unwrap(), 0.1);
+    assert!(
+        v["steps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .skip(1)
+            .all(|s| s["mode"] == "separate")
+    );
+}
+
+#[test]
+fn bad_input_gets_one_line_naming_it() {
+    assert_one_line_error(&switchpush(&["objects", "show", "hexagon"]), "hexagon");
+    assert_one_line_error(
+        &switchpush(&[
+            "sim",
+            "--object",
+            "T",
+            "--from",
+            "0,0",
+            "--push",
+            "1",
+            "--velocity",
+            "0,1",
+            "--seconds",
+            "1",
+        ]),
+        "--from",
+    );
+    assert_one_line_error(
+        &switchpush(&[
+            "sim",
+            "--object",
+            "T",
+            "--from",
+            "0,0,zero",
+            "--push",
+            "1",
+            "--velocity",
+            "0,1",
+            "--seconds",
+            "1",
+        ]),
+        "zero",
+    );
+    assert_one_line_error(
+        &switchpush(&[
+            "sim",
+            "--object",
+            "T",
+            "--from",
+            "0,0,0",
+            "--push",
+            "9",
+            "--velocity",
+            "0,1",
+            "--seconds",
+            "1",
+        ]),
+        "push point",
+    );
+    assert_one_line_error(
+        &switchpush(&[
+            "sim",
+            "--object",
+            "T",
+            "--from",
+            "0,0,0",
+            "--push",
+            "1",
+            "--velocity",
+            "0,1",
+            "--seconds",
+            "inf",
+        ]),
+        "--seconds",
+    );
+
+    let dir = std::env::temp_dir().join(format!("switchpush-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bowtie = dir.join("bowtie.json");
+    std::fs::write(
+        &bowtie,
+        r#"{"name": "bowtie", "polygon": [[0,0],[0.1,0.1],[0.1,0],[0,0.05]]}"#,
+    )
+    .unwrap();
+    assert_one_line_error(
+        &switchpush(&["objects", "show", bowtie.to_str().unwrap()]),
+        "polygon: edges",
+    );
+    let huge = dir.join("huge.json");
+    std::fs::write(&huge, r#"{"name": "huge", "polygon": [[0,0],[5000,0],[0,5000]]}"#).unwrap();
+    assert_one_line_error(&switchpush(&["objects", "show", huge.to_str().unwrap()]), "m across");
+    let garbled = dir.join("garbled.json");
+    std::fs::write(&garbled, "{ not json").unwrap();
+    assert_one_line_error(
+        &switchpush(&["objects", "show", garbled.to_str().unwrap()]),
+        "garbled.json",
+    );
+    assert_one_line_error(
+        &switchpush(&["objects", "show", dir.join("missing.json").to_str().unwrap()]),
+        "missing.json",
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn custom_object_file_gets_generated_push_points() {
+    let dir = std::env::temp_dir().join(format!("switchpush-custom-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("u.json");
+    // A U shape: the inner corners are concave.
+    std::fs::write(
+        &file,
+        r#"{"name": "u-shape", "polygon": [[0,0],[0.12,0],[0.12,0.1],[0.08,0.1],[0.08,0.04],[0.04,0.04],[0.04,0.1],[0,0.1]],
+            "push_points": {"count": 10}}"#,
+    )
+    .unwrap();
+    let v = stdout_json(&switchpush(&["objects", "show", file.to_str().unwrap(), "--json"]));
+    assert_eq!(v["push_points"].as_array().unwrap().len(), 10);
+    // The slot between the arms is 40 mm wide: its floor (y = 0.04, 0.04 < x < 0.08)
+    // is reachable only in its middle 16 mm by a 12 mm disk.
+    for p in v["push_points"].as_array().unwrap() {
+        let (x, y) = (p["x"].as_f64().unwrap(), p["y"].as_f64().unwrap());
+        if (y - 0.04).abs() < 1e-9 {
+            assert!(
+                (0.052 - 3e-4..=0.068 + 3e-4).contains(&x),
+                "unreachable slot point at x = {x}"
+            );
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
