@@ -21,6 +21,8 @@ enum Command {
     Sim(cmd::sim::SimArgs),
     /// Run one simulated switching-push episode (SP-MPC or SP-PP).
     Episode(cmd::episode::EpisodeArgs),
+    /// Evaluate a selector over random starts (success rate and metrics).
+    Eval(cmd::eval::EvalArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -45,6 +47,7 @@ fn main() -> std::process::ExitCode {
         Command::Objects(a) => cmd::objects::run(a),
         Command::Sim(a) => cmd::sim::run(a),
         Command::Episode(a) => cmd::episode::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

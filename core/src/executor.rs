@@ -371,19 +371,38 @@ pub struct Executor {
     length: f64,
 }
 
-/// State threaded through one episode.
-struct Run<'s> {
-    sim: &'s mut Simulator,
+/// An episode in progress: the simulator and everything recorded so far.
+/// Made by [`Executor::start`], advanced one round (one MDP step of the
+/// paper's Sec. 3.3) at a time by [`Executor::step`], and closed into an
+/// [`Episode`] by [`Executor::finish`].
+pub struct EpisodeRun {
+    sim: Simulator,
+    goal: Pose,
+    measured: Pose,
+    rounds: Vec<Round>,
+    end: Option<EpisodeEnd>,
     trajectory: Vec<TrajectoryPoint>,
     solve_times: Vec<Duration>,
     control_steps: usize,
     sim_time: f64,
     pusher_travel: f64,
     record: bool,
+    wall: Instant,
+    /// Pose at the last record, for the path metrics.
+    last_pose: Option<Pose>,
+    path_length: f64,
+    angle_path: f64,
 }
 
-impl Run<'_> {
+impl EpisodeRun {
+    /// Accumulates the path metrics and, when recording, the trajectory.
     fn record(&mut self, round: usize) {
+        let pose = self.sim.pose();
+        if let Some(last) = self.last_pose {
+            self.path_length += ((pose.x - last.x).powi(2) + (pose.y - last.y).powi(2)).sqrt();
+            self.angle_path += wrap_angle(pose.theta - last.theta).abs();
+        }
+        self.last_pose = Some(pose);
         if self.record {
             let p = self.sim.pusher();
             self.trajectory.push(TrajectoryPoint {
@@ -392,6 +411,42 @@ impl Run<'_> {
                 pusher: [p.x, p.y],
                 round,
             });
+        }
+    }
+
+    /// The latest measured pose of {B}.
+    pub fn measured(&self) -> Pose {
+        self.measured
+    }
+
+    pub fn goal(&self) -> Pose {
+        self.goal
+    }
+
+    /// Why the episode ended, once it has.
+    pub fn end(&self) -> Option<EpisodeEnd> {
+        self.end
+    }
+
+    pub fn rounds(&self) -> &[Round] {
+        &self.rounds
+    }
+
+    /// The simulator (true state), for inspection.
+    pub fn sim(&self) -> &Simulator {
+        &self.sim
+    }
+
+    /// What a selector sees for the next decision.
+    pub fn decision_state<'a>(&self, object: &'a Object) -> DecisionState<'a> {
+        let previous = self.rounds.last().map(|r| r.point);
+        DecisionState {
+            object,
+            pose: self.measured,
+            goal: self.goal,
+            decision: self.rounds.len(),
+            previous,
+            pusher: previous.map(|_| self.sim.pusher()),
         }
     }
 }
@@ -469,21 +524,103 @@ impl Executor {
         };
         let mut sim = Simulator::new(&self.object, nominal, 0)?;
         sim.reset_at_push_point(&self.object, pose, id)?;
-        let mut run = Run {
-            sim: &mut sim,
+        let mut run = self.start_in(sim, goal, false);
+        self.push_from(&mut run, goal, id, 0)?;
+        Ok(run.sim.pose())
+    }
+
+    /// Starts a simulated episode from `start` to `goal`, with per-episode
+    /// randomness (noise, μ_c, h) from `seed`. The pusher begins lifted
+    /// above the first point chosen, so the first relocation is free.
+    pub fn start(&self, start: Pose, goal: Pose, seed: u64, record: bool) -> Result<EpisodeRun, ExecError> {
+        let mut sim = Simulator::new(&self.object, self.config.sim, seed)?;
+        sim.reset(start, Point2::new(1e3, 1e3))?;
+        Ok(self.start_in(sim, goal, record))
+    }
+
+    /// Starts an episode in a prepared simulator (object placed, pusher
+    /// anywhere clear of it).
+    pub fn start_in(&self, mut sim: Simulator, goal: Pose, record: bool) -> EpisodeRun {
+        let measured = sim.measured_pose();
+        let mut run = EpisodeRun {
+            sim,
+            goal,
+            measured,
+            rounds: Vec::new(),
+            end: None,
             trajectory: Vec::new(),
             solve_times: Vec::new(),
             control_steps: 0,
             sim_time: 0.0,
             pusher_travel: 0.0,
-            record: false,
+            record,
+            wall: Instant::now(),
+            last_pose: None,
+            path_length: 0.0,
+            angle_path: 0.0,
         };
-        self.push_from(&mut run, goal, id, 0)?;
-        Ok(run.sim.pose())
+        run.end = self.check_end(&run);
+        run
     }
 
-    /// Runs one simulated episode from `start` to `goal`, with per-episode
-    /// randomness (noise, μ_c, h) from `seed`.
+    /// Whether the episode is over: at the goal, out of the workspace, or
+    /// out of decisions.
+    fn check_end(&self, run: &EpisodeRun) -> Option<EpisodeEnd> {
+        if self.at_goal(&run.measured, &run.goal) {
+            Some(EpisodeEnd::Success)
+        } else if run.sim.out_of_workspace() {
+            Some(EpisodeEnd::OutOfWorkspace)
+        } else if run.rounds.len() >= self.config.max_decisions {
+            Some(EpisodeEnd::DecisionLimit)
+        } else {
+            None
+        }
+    }
+
+    /// Plays one round from push point `id` (one MDP step). Fails if the
+    /// episode is already over or the point does not exist.
+    pub fn step<'r>(&self, run: &'r mut EpisodeRun, id: u32) -> Result<&'r Round, ExecError> {
+        if let Some(end) = run.end {
+            return Err(ExecError::Selector(format!("the episode is over ({end:?})")));
+        }
+        let index = run.rounds.len();
+        let first = index == 0;
+        let measured = run.measured;
+        let goal = run.goal;
+        let round = self.run_round(run, measured, goal, id, index, first)?;
+        run.measured = Pose::new(round.finish[0], round.finish[1], round.finish[2]);
+        run.rounds.push(round);
+        run.end = self.check_end(run);
+        Ok(&run.rounds[index])
+    }
+
+    /// Closes a run into its episode and metrics.
+    pub fn finish(&self, run: EpisodeRun) -> Episode {
+        let end = run.end.unwrap_or(EpisodeEnd::DecisionLimit);
+        let rounds = run.rounds;
+        let switches = rounds.windows(2).filter(|w| w[0].point != w[1].point).count();
+        let mut times = run.solve_times;
+        Episode {
+            success: end == EpisodeEnd::Success,
+            end,
+            decisions: rounds.len(),
+            control_steps: run.control_steps,
+            switches,
+            path_length: run.path_length,
+            angle_path: run.angle_path,
+            pusher_travel: run.pusher_travel,
+            sim_time_s: run.sim_time,
+            wall_time_s: run.wall.elapsed().as_secs_f64(),
+            mpc_solve_us: SolveStats::from(&mut times),
+            final_pose: run.sim.pose().as_array(),
+            goal: run.goal.as_array(),
+            rounds,
+            trajectory: run.trajectory,
+        }
+    }
+
+    /// Runs one simulated episode from `start` to `goal` with `selector`
+    /// choosing every round's point.
     pub fn run_episode(
         &self,
         start: Pose,
@@ -491,98 +628,24 @@ impl Executor {
         selector: &mut dyn Selector,
         seed: u64,
     ) -> Result<Episode, ExecError> {
-        let mut sim = Simulator::new(&self.object, self.config.sim, seed)?;
-        // The pusher starts at the first chosen point; it begins lifted
-        // above it, so the first relocation is free.
-        sim.reset(start, Point2::new(1e3, 1e3))?;
-        self.run_episode_in(&mut sim, goal, selector, true)
+        let run = self.start(start, goal, seed, true)?;
+        self.run_to_end(run, selector)
     }
 
-    /// Runs an episode in a prepared simulator (object placed, pusher
-    /// anywhere clear of it).
-    pub fn run_episode_in(
-        &self,
-        sim: &mut Simulator,
-        goal: Pose,
-        selector: &mut dyn Selector,
-        record: bool,
-    ) -> Result<Episode, ExecError> {
-        let wall = Instant::now();
-        let mut run = Run {
-            sim,
-            trajectory: Vec::new(),
-            solve_times: Vec::new(),
-            control_steps: 0,
-            sim_time: 0.0,
-            pusher_travel: 0.0,
-            record,
-        };
-        let mut rounds: Vec<Round> = Vec::new();
-        let mut previous: Option<u32> = None;
-        let mut end = EpisodeEnd::DecisionLimit;
-        // The first record is made when the pusher reaches the first point.
-        let mut measured = run.sim.measured_pose();
-        for decision in 0..self.config.max_decisions {
-            if self.at_goal(&measured, &goal) {
-                end = EpisodeEnd::Success;
-                break;
-            }
-            if run.sim.out_of_workspace() {
-                end = EpisodeEnd::OutOfWorkspace;
-                break;
-            }
-            let pusher = previous.map(|_| run.sim.pusher());
-            let state = DecisionState {
-                object: &self.object,
-                pose: measured,
-                goal,
-                decision,
-                previous,
-                pusher,
-            };
+    /// Plays rounds chosen by `selector` until the episode ends.
+    pub fn run_to_end(&self, mut run: EpisodeRun, selector: &mut dyn Selector) -> Result<Episode, ExecError> {
+        while run.end.is_none() {
+            let state = run.decision_state(&self.object);
             let id = selector.select(&state, self)?;
-            let round = self.run_round(&mut run, measured, goal, id, decision, previous.is_none())?;
-            measured = Pose::new(round.finish[0], round.finish[1], round.finish[2]);
-            previous = Some(id);
-            rounds.push(round);
+            self.step(&mut run, id)?;
         }
-        if end == EpisodeEnd::DecisionLimit {
-            if self.at_goal(&measured, &goal) {
-                end = EpisodeEnd::Success;
-            } else if run.sim.out_of_workspace() {
-                end = EpisodeEnd::OutOfWorkspace;
-            }
-        }
-        let switches = rounds.windows(2).filter(|w| w[0].point != w[1].point).count();
-        let (mut path_length, mut angle_path) = (0.0, 0.0);
-        for w in run.trajectory.windows(2) {
-            path_length += ((w[1].pose[0] - w[0].pose[0]).powi(2) + (w[1].pose[1] - w[0].pose[1]).powi(2)).sqrt();
-            angle_path += wrap_angle(w[1].pose[2] - w[0].pose[2]).abs();
-        }
-        let mpc_solve_us = SolveStats::from(&mut run.solve_times);
-        Ok(Episode {
-            success: end == EpisodeEnd::Success,
-            end,
-            decisions: rounds.len(),
-            control_steps: run.control_steps,
-            switches,
-            path_length,
-            angle_path,
-            pusher_travel: run.pusher_travel,
-            sim_time_s: run.sim_time,
-            wall_time_s: wall.elapsed().as_secs_f64(),
-            mpc_solve_us,
-            final_pose: run.sim.pose().as_array(),
-            goal: goal.as_array(),
-            rounds,
-            trajectory: run.trajectory,
-        })
+        Ok(self.finish(run))
     }
 
     /// Relocates the pusher to point `id`, then pushes from it.
     fn run_round(
         &self,
-        run: &mut Run<'_>,
+        run: &mut EpisodeRun,
         measured: Pose,
         goal: Pose,
         id: u32,
@@ -650,7 +713,7 @@ impl Executor {
     /// Returns (steps, end, push distance, MCR).
     fn push_from(
         &self,
-        run: &mut Run<'_>,
+        run: &mut EpisodeRun,
         goal: Pose,
         id: u32,
         index: usize,
@@ -671,7 +734,7 @@ impl Executor {
     /// 0.025 m. Open loop: one straight pusher move.
     fn primitive(
         &self,
-        run: &mut Run<'_>,
+        run: &mut EpisodeRun,
         pp: &PushPoint,
         goal: Pose,
         index: usize,
@@ -706,7 +769,7 @@ impl Executor {
 
     fn mpc_round(
         &self,
-        run: &mut Run<'_>,
+        run: &mut EpisodeRun,
         pp: &PushPoint,
         goal: Pose,
         index: usize,

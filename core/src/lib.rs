@@ -16,6 +16,7 @@
 //! - [`relocation`]: moving the pusher between push points, over or around.
 //! - [`executor`]: rounds and episodes of switching pushing, the selectors
 //!   (fixed, random, greedy) and the SP-PP baseline.
+//! - [`eval`]: evaluation over random starts (the paper's testing details).
 //! - [`sim`]: a quasi-static simulator of one disk pusher and one object with
 //!   stick, slide and separation.
 //!
@@ -26,6 +27,7 @@
 //! networking and no database.
 
 pub mod error;
+pub mod eval;
 pub mod executor;
 pub mod geometry;
 pub mod limit_surface;

@@ -1,30 +1,13 @@
 //! `switchpush episode`: one simulated switching-push episode.
 
+use super::common::{ExecArgs, selector};
 use crate::args;
-use anyhow::{Result, bail};
-use clap::{Args, ValueEnum};
+use anyhow::Result;
+use clap::Args;
 use serde_json::json;
 use std::path::PathBuf;
 use switchpush_core::Pose;
-use switchpush_core::executor::{
-    Episode, ExecConfig, Executor, FixedSelector, GreedySelector, Method, RandomSelector, Selector,
-};
-use switchpush_core::mpc::StickingConstraint;
-use switchpush_core::relocation::RelocationMode;
-
-#[derive(Clone, Copy, ValueEnum)]
-enum MethodArg {
-    SpMpc,
-    SpPp,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum ConeArg {
-    /// The motion cone (DESIGN.md point 4).
-    Motion,
-    /// The paper's eq. 9.
-    Friction,
-}
+use switchpush_core::executor::{Episode, Executor};
 
 #[derive(Args)]
 pub struct EpisodeArgs {
@@ -37,26 +20,14 @@ pub struct EpisodeArgs {
     /// Goal pose of {B} in {W}.
     #[arg(long, value_name = "X,Y,THETA", value_parser = args::pose, allow_hyphen_values = true, default_value = "0,0,0")]
     to: Pose,
-    #[arg(long, value_enum, default_value = "sp-mpc")]
-    method: MethodArg,
     /// greedy | random | fixed:ID
     #[arg(long, default_value = "greedy")]
     selector: String,
     /// Seed for the random selector and the simulator's noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Sticking constraint in the MPC.
-    #[arg(long, value_enum, default_value = "motion")]
-    cone: ConeArg,
-    /// A pusher that cannot lift: relocations go around the object.
-    #[arg(long)]
-    planar: bool,
-    /// Pusher–object friction μ_c (Table 3: 0.6).
-    #[arg(long = "mu-c", default_value = "0.6", value_parser = args::finite)]
-    mu_c: f64,
-    /// Pusher speed for simulated time (m/s).
-    #[arg(long = "pusher-speed", default_value = "0.05", value_parser = args::finite)]
-    pusher_speed: f64,
+    #[command(flatten)]
+    exec: ExecArgs,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -68,46 +39,10 @@ pub struct EpisodeArgs {
     svg: Option<PathBuf>,
 }
 
-/// A selector from its command-line name.
-pub fn selector(name: &str, seed: u64) -> Result<Box<dyn Selector>> {
-    Ok(match name {
-        "greedy" => Box::new(GreedySelector),
-        "random" => Box::new(RandomSelector::new(seed)),
-        s if s.starts_with("fixed:") => {
-            let id: u32 = s[6..]
-                .parse()
-                .map_err(|_| anyhow::anyhow!("--selector: {s:?}: expected fixed:ID with a number"))?;
-            Box::new(FixedSelector(id))
-        }
-        other => bail!("--selector: unknown selector {other:?}; use greedy, random or fixed:ID"),
-    })
-}
-
 pub fn run(a: EpisodeArgs) -> Result<()> {
     let object = args::load_object(&a.object)?;
-    let mut config = ExecConfig {
-        method: match a.method {
-            MethodArg::SpMpc => Method::SpMpc,
-            MethodArg::SpPp => Method::SpPp,
-        },
-        ..ExecConfig::default()
-    };
-    config.mpc.sticking = match a.cone {
-        ConeArg::Motion => StickingConstraint::MotionCone,
-        ConeArg::Friction => StickingConstraint::FrictionCone,
-    };
-    config.sim.mu_c = a.mu_c;
-    config.mpc.mu_c = a.mu_c;
-    config.pusher_speed = a.pusher_speed;
-    if a.planar {
-        config.relocation = RelocationMode::Planar;
-    }
-    let mut sel = selector(&a.selector, a.seed)?;
-    if let Some(id) = a.selector.strip_prefix("fixed:").and_then(|s| s.parse::<u32>().ok())
-        && object.push_point(id).is_none()
-    {
-        bail!("--selector: {} has no push point {id}", object.name());
-    }
+    let config = a.exec.config()?;
+    let mut sel = selector(&a.selector, &object, a.seed)?;
     let exec = Executor::new(object.clone(), config)?;
     let episode = exec.run_episode(a.from, a.to, sel.as_mut(), a.seed)?;
     if let Some(path) = &a.svg {

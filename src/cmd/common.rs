@@ -1,0 +1,84 @@
+//! Arguments and wiring shared by the subcommands that run episodes.
+
+use anyhow::{Result, bail};
+use clap::{Args, ValueEnum};
+use switchpush_core::Object;
+use switchpush_core::executor::{ExecConfig, FixedSelector, GreedySelector, Method, RandomSelector, Selector};
+use switchpush_core::mpc::StickingConstraint;
+use switchpush_core::relocation::RelocationMode;
+
+#[derive(Clone, Copy, ValueEnum)]
+enum MethodArg {
+    SpMpc,
+    SpPp,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ConeArg {
+    /// The motion cone (DESIGN.md point 4).
+    Motion,
+    /// The paper's eq. 9.
+    Friction,
+}
+
+/// How episodes are run.
+#[derive(Args)]
+pub struct ExecArgs {
+    #[arg(long, value_enum, default_value = "sp-mpc")]
+    method: MethodArg,
+    /// Sticking constraint in the MPC.
+    #[arg(long, value_enum, default_value = "motion")]
+    cone: ConeArg,
+    /// A pusher that cannot lift: relocations go around the object.
+    #[arg(long)]
+    planar: bool,
+    /// Pusher–object friction μ_c (Table 3: 0.6).
+    #[arg(long = "mu-c", default_value = "0.6", value_parser = crate::args::finite)]
+    mu_c: f64,
+    /// Pusher speed for simulated time (m/s).
+    #[arg(long = "pusher-speed", default_value = "0.05", value_parser = crate::args::finite)]
+    pusher_speed: f64,
+}
+
+impl ExecArgs {
+    /// The executor configuration these arguments describe.
+    pub fn config(&self) -> Result<ExecConfig> {
+        let mut config = ExecConfig {
+            method: match self.method {
+                MethodArg::SpMpc => Method::SpMpc,
+                MethodArg::SpPp => Method::SpPp,
+            },
+            pusher_speed: self.pusher_speed,
+            ..ExecConfig::default()
+        };
+        config.mpc.sticking = match self.cone {
+            ConeArg::Motion => StickingConstraint::MotionCone,
+            ConeArg::Friction => StickingConstraint::FrictionCone,
+        };
+        config.sim.mu_c = self.mu_c;
+        config.mpc.mu_c = self.mu_c;
+        if self.planar {
+            config.relocation = RelocationMode::Planar;
+        }
+        config.validate()?;
+        Ok(config)
+    }
+}
+
+/// A selector from its command-line name.
+pub fn selector(name: &str, object: &Object, seed: u64) -> Result<Box<dyn Selector>> {
+    Ok(match name {
+        "greedy" => Box::new(GreedySelector),
+        "random" => Box::new(RandomSelector::new(seed)),
+        s if s.starts_with("fixed:") => {
+            let id: u32 = s[6..]
+                .parse()
+                .map_err(|_| anyhow::anyhow!("--selector: {s:?}: expected fixed:ID with a number"))?;
+            if object.push_point(id).is_none() {
+                bail!("--selector: {} has no push point {id}", object.name());
+            }
+            Box::new(FixedSelector(id))
+        }
+        other => bail!("--selector: unknown selector {other:?}; use greedy, random or fixed:ID"),
+    })
+}
