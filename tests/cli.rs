@@ -264,3 +264,132 @@ fn custom_object_file_gets_generated_push_points() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn episode_json_has_the_documented_shape() {
+    let dir = std::env::temp_dir().join(format!("switchpush-episode-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let svg = dir.join("ep.svg");
+    let v = stdout_json(&switchpush(&[
+        "episode",
+        "--object",
+        "T",
+        "--from",
+        "-0.1,0.1,-2.356",
+        "--method",
+        "sp-mpc",
+        "--selector",
+        "greedy",
+        "--json",
+        "--svg",
+        svg.to_str().unwrap(),
+    ]));
+    assert_eq!(v["success"], true);
+    for key in [
+        "decisions",
+        "control_steps",
+        "switches",
+        "path_length",
+        "angle_path",
+        "pusher_travel",
+        "sim_time_s",
+        "wall_time_s",
+    ] {
+        assert!(v[key].is_number(), "{key} missing");
+    }
+    assert!(v["mpc_solve_us"]["median"].as_f64().unwrap() > 0.0);
+    assert!(v["mpc_solve_us"]["max"].as_f64().unwrap() >= v["mpc_solve_us"]["median"].as_f64().unwrap());
+    let fp = v["final_pose"].as_array().unwrap();
+    assert!(fp[0].as_f64().unwrap().hypot(fp[1].as_f64().unwrap()) < 0.015);
+    let rounds = v["rounds"].as_array().unwrap();
+    assert_eq!(rounds.len() as u64, v["decisions"].as_u64().unwrap());
+    assert_eq!(rounds.last().unwrap()["end"], "goal");
+    for r in rounds {
+        assert!((1..=6).contains(&r["point"].as_u64().unwrap()));
+        assert!(r["steps"].is_u64());
+    }
+    let traj = v["trajectory"].as_array().unwrap();
+    assert!(traj.len() > rounds.len());
+    assert_eq!(traj[0]["pose"], serde_json::json!([-0.1, 0.1, -2.356]));
+    for t in traj {
+        assert_eq!(t["pose"].as_array().unwrap().len(), 3);
+        assert_eq!(t["pusher"].as_array().unwrap().len(), 2);
+        assert!(t["round"].is_u64() && t["t"].is_number());
+    }
+    let drawing = std::fs::read_to_string(&svg).unwrap();
+    assert!(drawing.starts_with("<svg") && drawing.contains("success"));
+    std::fs::remove_dir_all(&dir).ok();
+
+    // SP-PP with a planar pusher also runs and reports its primitives.
+    let v = stdout_json(&switchpush(&[
+        "episode",
+        "--object",
+        "L",
+        "--from",
+        "0.1,0.1,0",
+        "--method",
+        "sp-pp",
+        "--selector",
+        "fixed:1",
+        "--planar",
+        "--json",
+        "--no-trajectory",
+    ]));
+    assert!(v.get("trajectory").is_none());
+    assert!(
+        v["rounds"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|r| r["end"] == "primitive_done" || r["end"] == "out_of_workspace")
+    );
+    assert_eq!(v["mpc_solve_us"]["median"], 0.0);
+}
+
+#[test]
+fn eval_json_summarises_the_episodes() {
+    let v = stdout_json(&switchpush(&[
+        "eval",
+        "--object",
+        "trapezoid",
+        "--episodes",
+        "4",
+        "--seed",
+        "3",
+        "--selector",
+        "random",
+        "--json",
+    ]));
+    assert_eq!(v["episodes"], 4);
+    let rate = v["success_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&rate) && (rate * 4.0).fract() == 0.0);
+    assert!(v["decisions"]["mean"].as_f64().unwrap() >= 1.0);
+    assert!(v["decisions"]["p90"].as_f64().unwrap() >= 1.0);
+    for key in ["path_length", "angle_path", "switches", "sim_time_s"] {
+        assert!(v[key]["mean"].is_number(), "{key}");
+    }
+    // Same seed, same numbers.
+    let again = stdout_json(&switchpush(&[
+        "eval",
+        "--object",
+        "trapezoid",
+        "--episodes",
+        "4",
+        "--seed",
+        "3",
+        "--selector",
+        "random",
+        "--json",
+    ]));
+    assert_eq!(v["decisions"], again["decisions"]);
+    assert_eq!(v["path_length"], again["path_length"]);
+    assert_one_line_error(&switchpush(&["eval", "--object", "T", "--episodes", "0"]), "--episodes");
+    assert_one_line_error(
+        &switchpush(&["eval", "--object", "T", "--selector", "clever"]),
+        "--selector",
+    );
+    assert_one_line_error(
+        &switchpush(&["eval", "--object", "T", "--selector", "fixed:9"]),
+        "push point 9",
+    );
+}

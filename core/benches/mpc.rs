@@ -6,6 +6,11 @@
 //! controller's own `Instant`-timed `solve_time` over 2000 solves and the
 //! mean interior-point iteration count.
 //!
+//! Two cases: the CoM at (0.1, 0.1, 0) with the target at the origin, where
+//! point 3 (bottom face, normal +y) cannot help and the optimum is u = 0 with
+//! the sticking constraints active; and (0.03, −0.12, 0.2), where the push is
+//! productive and the first input saturates.
+//!
 //! Run: `cargo bench -p switchpush-core --bench mpc`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -31,13 +36,6 @@ fn setup_from(start: [f64; 3]) -> (MpcController, [f64; 3], [f64; 3], Mcr) {
         &McrParams::default(),
     );
     (mpc, com, target, mcr)
-}
-
-/// The specified case: CoM at (0.1, 0.1, 0), target at the origin. Push
-/// point 3 (bottom face, normal +y) cannot move the object toward the
-/// target, so the optimum is u = 0 with the sticking constraints active.
-fn setup() -> (MpcController, [f64; 3], [f64; 3], Mcr) {
-    setup_from([0.1, 0.1, 0.0])
 }
 
 fn report_own_timing(label: &str, start: [f64; 3]) {
@@ -78,15 +76,20 @@ fn bench_mpc(c: &mut Criterion) {
     // A case where push point 3 is productive (the target is ahead of the
     // push, off to one side), so the plan is non-trivial.
     report_own_timing("T pp3 from (0.03, -0.12, 0.2)", [0.03, -0.12, 0.2]);
-    let (mut mpc, com, target, mcr) = setup();
-    c.bench_function("mpc_solve_t_pp3_n10", |b| {
-        b.iter(|| {
-            let sol = mpc
-                .solve(black_box(com), black_box(target), black_box(&mcr))
-                .expect("solve");
-            black_box(sol.u[0])
-        })
-    });
+    for (name, start) in [
+        ("mpc_solve_t_pp3_n10", [0.1, 0.1, 0.0]),
+        ("mpc_solve_t_pp3_n10_pushing", [0.03, -0.12, 0.2]),
+    ] {
+        let (mut mpc, com, target, mcr) = setup_from(start);
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                let sol = mpc
+                    .solve(black_box(com), black_box(target), black_box(&mcr))
+                    .expect("solve");
+                black_box(sol.u[0])
+            })
+        });
+    }
 }
 
 criterion_group!(benches, bench_mpc);

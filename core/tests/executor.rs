@@ -1,0 +1,235 @@
+//! The switching executor end to end in the quasi-static simulator: the
+//! paper's three canonical cases, episode metrics, SP-PP primitives, and
+//! failure handling.
+
+use switchpush_core::executor::{
+    EpisodeEnd, ExecConfig, Executor, FixedSelector, GreedySelector, Method, RandomSelector, RoundEnd,
+};
+use switchpush_core::mpc::StickingConstraint;
+use switchpush_core::relocation::RelocationMode;
+use switchpush_core::sim::PoseNoise;
+use switchpush_core::{Object, Pose};
+
+/// Sec. 4.4: position (0.1, 0.1, 0), angle (0, 0, −π/2) and combined
+/// (−0.1, 0.1, −3π/4) adjustments, each to (0, 0, 0).
+const CANONICAL: [(&str, [f64; 3]); 3] = [
+    ("position", [0.1, 0.1, 0.0]),
+    ("angle", [0.0, 0.0, -std::f64::consts::FRAC_PI_2]),
+    ("combined", [-0.1, 0.1, -3.0 * std::f64::consts::FRAC_PI_4]),
+];
+
+fn pose(p: [f64; 3]) -> Pose {
+    Pose::new(p[0], p[1], p[2])
+}
+
+#[test]
+fn canonical_cases_succeed_for_every_object_with_greedy_sp_mpc() {
+    for relocation in [RelocationMode::default(), RelocationMode::Planar] {
+        let config = ExecConfig {
+            relocation,
+            ..ExecConfig::default()
+        };
+        for object in Object::builtins() {
+            let exec = Executor::new(object.clone(), config).unwrap();
+            for (case, start) in CANONICAL {
+                let e = exec
+                    .run_episode(pose(start), Pose::default(), &mut GreedySelector, 0)
+                    .unwrap();
+                let f = e.final_pose;
+                assert!(
+                    e.success,
+                    "{} {case} ({relocation:?}): ended {:?} after {} decisions at {f:?}",
+                    object.name(),
+                    e.end,
+                    e.decisions
+                );
+                assert!((f[0].powi(2) + f[1].powi(2)).sqrt() < 0.015 && f[2].abs() < 0.0436);
+                assert!(e.decisions <= 10, "{} {case}: {} decisions", object.name(), e.decisions);
+                assert_eq!(e.rounds.last().unwrap().end, RoundEnd::Goal);
+            }
+        }
+    }
+}
+
+#[test]
+fn episode_metrics_add_up() {
+    let object = Object::builtin("L").unwrap();
+    let config = ExecConfig::default();
+    let exec = Executor::new(object, config).unwrap();
+    let e = exec
+        .run_episode(
+            Pose::new(-0.1, 0.1, -2.356),
+            Pose::default(),
+            &mut RandomSelector::new(4),
+            4,
+        )
+        .unwrap();
+    assert_eq!(e.decisions, e.rounds.len());
+    assert_eq!(e.control_steps, e.rounds.iter().map(|r| r.steps).sum::<usize>());
+    let switches = e.rounds.windows(2).filter(|w| w[0].point != w[1].point).count();
+    assert_eq!(e.switches, switches);
+    let travel: f64 = e.rounds.iter().map(|r| r.relocation_distance + r.push_distance).sum();
+    assert!(
+        (e.pusher_travel - travel).abs() < 1e-9,
+        "{} vs {travel}",
+        e.pusher_travel
+    );
+    assert!((e.sim_time_s - e.pusher_travel / config.pusher_speed).abs() < 1e-9);
+    // The first round's relocation is free; later ones cost at least the lift.
+    assert_eq!(e.rounds[0].relocation_distance, 0.0);
+    assert!(e.rounds.iter().skip(1).all(|r| r.relocation_distance >= 0.06));
+    // Path metrics from the recorded trajectory.
+    let mut path = 0.0;
+    let mut turn = 0.0;
+    for w in e.trajectory.windows(2) {
+        path += ((w[1].pose[0] - w[0].pose[0]).powi(2) + (w[1].pose[1] - w[0].pose[1]).powi(2)).sqrt();
+        turn += switchpush_core::wrap_angle(w[1].pose[2] - w[0].pose[2]).abs();
+    }
+    assert!((e.path_length - path).abs() < 1e-9 && (e.angle_path - turn).abs() < 1e-9);
+    // The combined case moves at least the straight-line distance and turns
+    // at least 3π/4.
+    assert!(e.path_length >= 0.1 * 2f64.sqrt() - 0.015);
+    assert!(e.angle_path >= 2.356 - 0.0436);
+    assert!(e.mpc_solve_us.count > 0 && e.mpc_solve_us.median > 0.0 && e.mpc_solve_us.max >= e.mpc_solve_us.median);
+}
+
+#[test]
+fn episodes_are_deterministic_for_a_seed() {
+    let object = Object::builtin("triangle").unwrap();
+    let mut config = ExecConfig::default();
+    config.sim.noise = PoseNoise {
+        sigma_xy: 0.001,
+        sigma_theta: 0.005,
+    };
+    let exec = Executor::new(object, config).unwrap();
+    let run = |seed| {
+        let e = exec
+            .run_episode(
+                Pose::new(0.1, -0.05, 1.0),
+                Pose::default(),
+                &mut RandomSelector::new(seed),
+                seed,
+            )
+            .unwrap();
+        (
+            e.rounds.iter().map(|r| (r.point, r.steps, r.end)).collect::<Vec<_>>(),
+            e.final_pose,
+        )
+    };
+    assert_eq!(run(9), run(9));
+    assert_ne!(run(9), run(10));
+}
+
+#[test]
+fn sp_pp_primitives_push_the_paper_distances() {
+    let object = Object::builtin("T").unwrap();
+    let config = ExecConfig {
+        method: Method::SpPp,
+        max_decisions: 1,
+        ..ExecConfig::default()
+    };
+    let exec = Executor::new(object, config).unwrap();
+    let start = Pose::new(0.08, -0.03, 0.2);
+    // #1–#4 translate: pushed by the ∞-norm of the position error.
+    for id in 1..=4 {
+        let e = exec
+            .run_episode(start, Pose::default(), &mut FixedSelector(id), 0)
+            .unwrap();
+        let r = &e.rounds[0];
+        assert_eq!(r.end, RoundEnd::PrimitiveDone);
+        assert!((r.push_distance - 0.08).abs() < 1e-12, "#{id}: {}", r.push_distance);
+    }
+    // #5 and #6 rotate: 0.025 m, and they turn the object.
+    for id in [5, 6] {
+        let e = exec
+            .run_episode(start, Pose::default(), &mut FixedSelector(id), 0)
+            .unwrap();
+        assert!((e.rounds[0].push_distance - 0.025).abs() < 1e-12);
+        assert!(
+            (e.final_pose[2] - 0.2).abs() > 0.05,
+            "#{id} turned only to {}",
+            e.final_pose[2]
+        );
+    }
+}
+
+#[test]
+fn solver_failure_ends_the_round_without_panicking() {
+    let object = Object::builtin("T").unwrap();
+    let mut config = ExecConfig {
+        max_decisions: 3,
+        ..ExecConfig::default()
+    };
+    config.mpc.max_iter = 1; // the interior-point method cannot converge in one iteration
+    let exec = Executor::new(object, config).unwrap();
+    let start = Pose::new(0.1, 0.1, 0.0);
+    let e = exec
+        .run_episode(start, Pose::default(), &mut FixedSelector(3), 0)
+        .unwrap();
+    assert_eq!(e.end, EpisodeEnd::DecisionLimit);
+    assert!(e.rounds.iter().all(|r| r.end == RoundEnd::SolverFailed && r.steps == 0));
+    // The pusher halted: the object never moved.
+    assert_eq!(e.final_pose, start.as_array());
+}
+
+#[test]
+fn leaving_the_workspace_ends_the_episode() {
+    let object = Object::builtin("T").unwrap();
+    let config = ExecConfig {
+        method: Method::SpPp,
+        ..ExecConfig::default()
+    };
+    let exec = Executor::new(object, config).unwrap();
+    // #3 is on the bottom edge: it pushes +y, straight off the table's top
+    // edge at y = 0.25; the ∞-norm of the error is 0.24.
+    let e = exec
+        .run_episode(Pose::new(0.0, 0.24, 0.0), Pose::default(), &mut FixedSelector(3), 0)
+        .unwrap();
+    assert_eq!(e.end, EpisodeEnd::OutOfWorkspace);
+    assert!(!e.success);
+    assert_eq!(e.rounds.last().unwrap().end, RoundEnd::OutOfWorkspace);
+    assert!(e.final_pose[1] > 0.25);
+}
+
+#[test]
+fn friction_cone_option_and_noise_still_reach_the_goal() {
+    let object = Object::builtin("trapezoid").unwrap();
+    let mut config = ExecConfig::default();
+    config.mpc.sticking = StickingConstraint::FrictionCone;
+    config.sim.noise = PoseNoise {
+        sigma_xy: 0.0005,
+        sigma_theta: 0.002,
+    };
+    let exec = Executor::new(object, config).unwrap();
+    let e = exec
+        .run_episode(Pose::new(0.1, 0.1, 0.0), Pose::default(), &mut GreedySelector, 3)
+        .unwrap();
+    assert!(e.success, "{:?} after {} decisions", e.end, e.decisions);
+}
+
+#[test]
+fn bad_configuration_names_the_field() {
+    let object = Object::builtin("T").unwrap();
+    let config = ExecConfig {
+        goal_position: 0.0,
+        ..ExecConfig::default()
+    };
+    let err = Executor::new(object.clone(), config).err().unwrap();
+    assert!(err.to_string().starts_with("goal_position:"), "{err}");
+    let config = ExecConfig {
+        max_decisions: 0,
+        ..ExecConfig::default()
+    };
+    assert!(
+        Executor::new(object.clone(), config)
+            .err()
+            .unwrap()
+            .to_string()
+            .starts_with("max_decisions:")
+    );
+    let exec = Executor::new(object, ExecConfig::default()).unwrap();
+    let err = exec
+        .run_episode(Pose::new(0.1, 0.0, 0.0), Pose::default(), &mut FixedSelector(42), 0)
+        .unwrap_err();
+    assert!(err.to_string().contains("42"), "{err}");
+}
