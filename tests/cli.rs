@@ -348,18 +348,21 @@ fn episode_json_has_the_documented_shape() {
 
 #[test]
 fn eval_json_summarises_the_episodes() {
-    let v = stdout_json(&switchpush(&[
-        "eval",
-        "--object",
-        "trapezoid",
-        "--episodes",
-        "4",
-        "--seed",
-        "3",
-        "--selector",
-        "random",
-        "--json",
-    ]));
+    let eval = || {
+        stdout_json(&switchpush(&[
+            "eval",
+            "--object",
+            "trapezoid",
+            "--episodes",
+            "4",
+            "--seed",
+            "3",
+            "--selector",
+            "random",
+            "--json",
+        ]))
+    };
+    let v = eval();
     assert_eq!(v["episodes"], 4);
     let rate = v["success_rate"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&rate) && (rate * 4.0).fract() == 0.0);
@@ -369,18 +372,7 @@ fn eval_json_summarises_the_episodes() {
         assert!(v[key]["mean"].is_number(), "{key}");
     }
     // Same seed, same numbers.
-    let again = stdout_json(&switchpush(&[
-        "eval",
-        "--object",
-        "trapezoid",
-        "--episodes",
-        "4",
-        "--seed",
-        "3",
-        "--selector",
-        "random",
-        "--json",
-    ]));
+    let again = eval();
     assert_eq!(v["decisions"], again["decisions"]);
     assert_eq!(v["path_length"], again["path_length"]);
     assert_one_line_error(&switchpush(&["eval", "--object", "T", "--episodes", "0"]), "--episodes");

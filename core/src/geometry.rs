@@ -438,6 +438,20 @@ fn check_simple(v: &[Point2<f64>]) -> Result<(), GeometryError> {
     Ok(())
 }
 
+/// A 100 mm L with its reflex vertex at (0.05, 0.05), for tests.
+#[cfg(test)]
+pub(crate) fn l_shape() -> Polygon {
+    Polygon::from_xy(&[
+        [0.0, 0.0],
+        [0.1, 0.0],
+        [0.1, 0.05],
+        [0.05, 0.05],
+        [0.05, 0.1],
+        [0.0, 0.1],
+    ])
+    .expect("a valid polygon")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -514,15 +528,7 @@ mod tests {
     #[test]
     fn concave_polygon_angles_and_containment() {
         // An L: the vertex at (0.05, 0.05) is reflex.
-        let l = Polygon::from_xy(&[
-            [0.0, 0.0],
-            [0.1, 0.0],
-            [0.1, 0.05],
-            [0.05, 0.05],
-            [0.05, 0.1],
-            [0.0, 0.1],
-        ])
-        .unwrap();
+        let l = l_shape();
         assert!((l.area() - 0.0075).abs() < 1e-15);
         assert!((l.interior_angle(3) - 1.5 * PI).abs() < 1e-12);
         assert!((l.interior_angle(0) - 0.5 * PI).abs() < 1e-12);

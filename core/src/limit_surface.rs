@@ -134,15 +134,7 @@ mod tests {
 
     #[test]
     fn mean_distance_matches_quadrature_on_concave_polygon() {
-        let l = Polygon::from_xy(&[
-            [0.0, 0.0],
-            [0.1, 0.0],
-            [0.1, 0.05],
-            [0.05, 0.05],
-            [0.05, 0.1],
-            [0.0, 0.1],
-        ])
-        .unwrap();
+        let l = crate::geometry::l_shape();
         let o = l.centroid();
         let n = 1000;
         let (mut sum, mut count) = (0.0, 0usize);

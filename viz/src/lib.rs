@@ -6,6 +6,7 @@
 //! aids, so nothing here feeds back into planning.
 
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use switchpush_core::Object;
 use switchpush_core::sim::SimSample;
@@ -155,6 +156,31 @@ fn draw_object(root: &DrawingArea<SVGBackend<'_>, Shift>, object: &Object) -> Re
     Ok(())
 }
 
+/// A chart in millimetres of {W} over a square range, titled.
+fn world_chart<'a, 'b>(
+    root: &'a DrawingArea<SVGBackend<'b>, Shift>,
+    title: String,
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+) -> Result<ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>, VizError> {
+    root.fill(&WHITE).map_err(err)?;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 20))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("x in {W} (mm)")
+        .y_desc("y in {W} (mm)")
+        .light_line_style(WHITE)
+        .draw()
+        .map_err(err)?;
+    Ok(chart)
+}
+
 /// Draws a simulated push in {W}: object outlines along the way (at most
 /// `outlines` of them), the pusher's path and its disk at the start and end.
 pub fn push_svg(
@@ -182,21 +208,7 @@ pub fn push_svg(
     let mut buf = String::new();
     {
         let root = SVGBackend::with_string(&mut buf, (720, 720)).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(format!("{}: simulated push", object.name()), ("sans-serif", 20))
-            .margin(15)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("x in {W} (mm)")
-            .y_desc("y in {W} (mm)")
-            .light_line_style(WHITE)
-            .draw()
-            .map_err(err)?;
+        let mut chart = world_chart(&root, format!("{}: simulated push", object.name()), (x0, x1), (y0, y1))?;
         let k = outlines.max(2).min(samples.len());
         for i in 0..k {
             let idx = if k == 1 { 0 } else { i * (samples.len() - 1) / (k - 1) };
@@ -253,7 +265,6 @@ pub fn episode_svg(object: &Object, episode: &switchpush_core::executor::Episode
     let mut buf = String::new();
     {
         let root = SVGBackend::with_string(&mut buf, (760, 760)).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
         let title = format!(
             "{}: {} in {} decisions, {} switches",
             object.name(),
@@ -261,20 +272,7 @@ pub fn episode_svg(object: &Object, episode: &switchpush_core::executor::Episode
             episode.decisions,
             episode.switches
         );
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 20))
-            .margin(15)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("x in {W} (mm)")
-            .y_desc("y in {W} (mm)")
-            .light_line_style(WHITE)
-            .draw()
-            .map_err(err)?;
+        let mut chart = world_chart(&root, title, (x0, x1), (y0, y1))?;
         // MCRs.
         for r in &episode.rounds {
             if let Some(m) = &r.mcr {
