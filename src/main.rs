@@ -23,6 +23,8 @@ enum Command {
     Episode(cmd::episode::EpisodeArgs),
     /// Evaluate a selector over random starts (success rate and metrics).
     Eval(cmd::eval::EvalArgs),
+    /// Train a push-point selection policy (DQN) in simulation.
+    Train(cmd::train::TrainArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -48,6 +50,7 @@ fn main() -> std::process::ExitCode {
         Command::Sim(a) => cmd::sim::run(a),
         Command::Episode(a) => cmd::episode::run(a),
         Command::Eval(a) => cmd::eval::run(a),
+        Command::Train(a) => cmd::train::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

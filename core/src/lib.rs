@@ -30,6 +30,7 @@ pub mod error;
 pub mod eval;
 pub mod executor;
 pub mod geometry;
+pub mod learn;
 pub mod limit_surface;
 pub mod mcr;
 pub mod motion_cone;

@@ -2,8 +2,10 @@
 
 use anyhow::{Result, bail};
 use clap::{Args, ValueEnum};
+use std::path::Path;
 use switchpush_core::Object;
 use switchpush_core::executor::{ExecConfig, FixedSelector, GreedySelector, Method, RandomSelector, Selector};
+use switchpush_core::learn::QPolicy;
 use switchpush_core::mpc::StickingConstraint;
 use switchpush_core::relocation::RelocationMode;
 
@@ -41,13 +43,18 @@ pub struct ExecArgs {
 }
 
 impl ExecArgs {
+    /// The method these arguments select.
+    pub fn method(&self) -> Method {
+        match self.method {
+            MethodArg::SpMpc => Method::SpMpc,
+            MethodArg::SpPp => Method::SpPp,
+        }
+    }
+
     /// The executor configuration these arguments describe.
     pub fn config(&self) -> Result<ExecConfig> {
         let mut config = ExecConfig {
-            method: match self.method {
-                MethodArg::SpMpc => Method::SpMpc,
-                MethodArg::SpPp => Method::SpPp,
-            },
+            method: self.method(),
             pusher_speed: self.pusher_speed,
             ..ExecConfig::default()
         };
@@ -81,4 +88,28 @@ pub fn selector(name: &str, object: &Object, seed: u64) -> Result<Box<dyn Select
         }
         other => bail!("--selector: unknown selector {other:?}; use greedy, random or fixed:ID"),
     })
+}
+
+/// A learned policy from a model file, checked against the object and the
+/// method the episodes run with.
+pub fn load_policy(path: &Path, object: &Object, method: Method) -> Result<QPolicy> {
+    let policy = QPolicy::load(path, object)?;
+    if let Some(trained) = policy.method()
+        && trained != method
+    {
+        bail!(
+            "--method: {} was trained for {}, not {}",
+            path.display(),
+            method_name(trained),
+            method_name(method)
+        );
+    }
+    Ok(policy)
+}
+
+fn method_name(m: Method) -> &'static str {
+    match m {
+        Method::SpMpc => "sp-mpc",
+        Method::SpPp => "sp-pp",
+    }
 }

@@ -1,6 +1,6 @@
 //! `switchpush episode`: one simulated switching-push episode.
 
-use super::common::{ExecArgs, selector};
+use super::common::{ExecArgs, load_policy, selector};
 use crate::args;
 use anyhow::Result;
 use clap::Args;
@@ -26,6 +26,9 @@ pub struct EpisodeArgs {
     /// Seed for the random selector and the simulator's noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Use a learned policy (a model file from `switchpush train`) instead of --selector.
+    #[arg(long, value_name = "FILE")]
+    model: Option<PathBuf>,
     #[command(flatten)]
     exec: ExecArgs,
     /// Print JSON.
@@ -42,7 +45,10 @@ pub struct EpisodeArgs {
 pub fn run(a: EpisodeArgs) -> Result<()> {
     let object = args::load_object(&a.object)?;
     let config = a.exec.config()?;
-    let mut sel = selector(&a.selector, &object, a.seed)?;
+    let mut sel: Box<dyn switchpush_core::executor::Selector> = match &a.model {
+        Some(path) => Box::new(load_policy(path, &object, config.method)?),
+        None => selector(&a.selector, &object, a.seed)?,
+    };
     let exec = Executor::new(object.clone(), config)?;
     let episode = exec.run_episode(a.from, a.to, sel.as_mut(), a.seed)?;
     if let Some(path) = &a.svg {

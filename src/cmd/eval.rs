@@ -1,13 +1,13 @@
 //! `switchpush eval`: success rate and metrics over random starts.
 
-use super::common::{ExecArgs, selector};
+use super::common::{ExecArgs, load_policy, selector};
 use crate::args;
 use anyhow::Result;
 use clap::Args;
 use serde_json::json;
 use switchpush_core::Pose;
 use switchpush_core::eval::{EvalConfig, evaluate};
-use switchpush_core::executor::Executor;
+use switchpush_core::executor::{Executor, GreedySelector, Selector};
 
 #[derive(Args)]
 pub struct EvalArgs {
@@ -26,11 +26,18 @@ pub struct EvalArgs {
     /// greedy | random | fixed:ID
     #[arg(long, default_value = "greedy")]
     selector: String,
+    /// Evaluate a learned policy (a model file from `switchpush train`) instead of --selector.
+    #[arg(long, value_name = "FILE")]
+    model: Option<std::path::PathBuf>,
     #[command(flatten)]
     exec: ExecArgs,
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// With --model, skip the greedy and random baselines that are otherwise
+    /// evaluated on the same starts beside it.
+    #[arg(long = "no-baselines")]
+    no_baselines: bool,
     /// Also list every episode in the JSON.
     #[arg(long = "per-episode")]
     per_episode: bool,
@@ -42,20 +49,47 @@ pub fn run(a: EvalArgs) -> Result<()> {
     }
     let object = args::load_object(&a.object)?;
     let exec = Executor::new(object.clone(), a.exec.config()?)?;
-    // Validate the selector name once before running anything.
-    selector(&a.selector, &object, 0)?;
     let config = EvalConfig {
         episodes: a.episodes,
         seed: a.seed,
         goal: a.to,
         ..EvalConfig::default()
     };
-    let mut make = |seed: u64| selector(&a.selector, &object, seed).expect("validated above");
-    let (summary, episodes) = evaluate(&exec, &config, &mut make)?;
+    let (summary, episodes) = match &a.model {
+        Some(path) => {
+            let policy = load_policy(path, &object, exec.config().method)?;
+            evaluate(&exec, &config, &mut |_| Box::new(policy.clone()))?
+        }
+        None => {
+            // Validate the selector name once before running anything.
+            selector(&a.selector, &object, 0)?;
+            let mut make = |seed: u64| -> Box<dyn Selector> {
+                selector(&a.selector, &object, seed).unwrap_or_else(|_| Box::new(GreedySelector))
+            };
+            evaluate(&exec, &config, &mut make)?
+        }
+    };
+    // The learned policy is shown beside the baselines on the same starts.
+    let mut baselines = Vec::new();
+    if a.model.is_some() && !a.no_baselines {
+        for name in ["greedy", "random"] {
+            let mut make = |seed: u64| -> Box<dyn Selector> {
+                selector(name, &object, seed).unwrap_or_else(|_| Box::new(GreedySelector))
+            };
+            baselines.push((name, evaluate(&exec, &config, &mut make)?.0));
+        }
+    }
+    let selector_name = match &a.model {
+        Some(path) => format!("model {}", path.display()),
+        None => a.selector.clone(),
+    };
     if a.json {
         let mut v = json!(summary);
         v["object"] = json!(object.name());
-        v["selector"] = json!(a.selector);
+        v["selector"] = json!(selector_name);
+        if !baselines.is_empty() {
+            v["baselines"] = baselines.iter().map(|(n, b)| (n.to_string(), json!(b))).collect();
+        }
         if a.per_episode {
             v["per_episode"] = json!(episodes);
         }
@@ -64,7 +98,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         println!(
             "{} with {}: success {:.3} over {} episodes; decisions mean {:.1} p90 {:.0}; switches {:.1}; path {:.3} m; angle path {:.2} rad; sim time {:.1} s; wall {:.3} s per episode; {} out of workspace",
             object.name(),
-            a.selector,
+            selector_name,
             summary.success_rate,
             summary.episodes,
             summary.decisions.mean,
@@ -76,6 +110,21 @@ pub fn run(a: EvalArgs) -> Result<()> {
             summary.wall_time_s.mean,
             summary.out_of_workspace
         );
+    }
+    if !a.json {
+        for (name, b) in &baselines {
+            println!(
+                "  beside it, {name}: success {:.3}; decisions mean {:.1} p90 {:.0}; switches {:.1}; path {:.3} m; angle path {:.2} rad; sim time {:.1} s; wall {:.3} s per episode",
+                b.success_rate,
+                b.decisions.mean,
+                b.decisions.p90,
+                b.switches.mean,
+                b.path_length.mean,
+                b.angle_path.mean,
+                b.sim_time_s.mean,
+                b.wall_time_s.mean
+            );
+        }
     }
     Ok(())
 }

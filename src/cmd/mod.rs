@@ -5,3 +5,4 @@ pub mod episode;
 pub mod eval;
 pub mod objects;
 pub mod sim;
+pub mod train;

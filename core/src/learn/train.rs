@@ -1,0 +1,838 @@
+//! The DQN trainer: epochs of ε-greedy episodes in the executor, replay,
+//! Double-DQN targets, Huber loss, burn's optimizer, checkpoints.
+
+use super::model::{ModelFile, ObjectMeta, QPolicy, sha256_hex, write_atomic};
+use super::net::{Mlp, QNet, argmax, to_vec};
+use super::replay::{ReplayBuffer, Transition};
+use super::reward::{self, StepOutcome};
+use super::{LearnError, OptimConfig, OptimizerKind, TrainConfig, bad, state_features};
+use crate::eval::{self, EvalConfig};
+use crate::executor::{EpisodeEnd, ExecConfig, Executor};
+use crate::geometry::Pose;
+use crate::object::Object;
+use burn::module::Module;
+use burn::nn::loss::{HuberLoss, HuberLossConfig, Reduction};
+use burn::optim::decay::WeightDecayConfig;
+use burn::optim::momentum::MomentumConfig;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, SgdConfig};
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::time::Instant;
+
+/// The first word of a checkpoint file.
+pub const CHECKPOINT_FORMAT: &str = "switchpush-dqn-checkpoint";
+/// The checkpoint version this build writes and reads.
+pub const CHECKPOINT_VERSION: u32 = 1;
+
+/// A greedy evaluation of the current policy on held-out starts.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PolicyEval {
+    /// `eval::starts` seed.
+    pub seed: u64,
+    /// Episodes planned and run (fewer when it stopped early).
+    pub planned: usize,
+    pub episodes: usize,
+    pub successes: usize,
+    /// Successes over the episodes planned.
+    pub success_rate: f64,
+    /// Stopped early: more failures than the target allows.
+    pub aborted: bool,
+    pub mean_decisions: f64,
+}
+
+/// The full evaluation summary (the `eval` command's numbers) of a policy.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EvalRecord {
+    pub seed: u64,
+    pub episodes: usize,
+    pub success_rate: f64,
+    pub decisions_mean: f64,
+    pub decisions_p90: f64,
+    pub path_length_mean: f64,
+    pub angle_path_mean: f64,
+    pub switches_mean: f64,
+    pub sim_time_s_mean: f64,
+    pub out_of_workspace: usize,
+}
+
+/// One epoch's metrics (the `--log` JSON lines).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochMetrics {
+    /// 1-based.
+    pub epoch: usize,
+    pub epsilon: f64,
+    pub episodes: usize,
+    pub successes: usize,
+    /// Successes over episodes (ε-greedy, as trained).
+    pub train_success: f64,
+    pub out_of_workspace: usize,
+    pub mean_decisions: f64,
+    /// Mean undiscounted return per episode.
+    pub mean_return: f64,
+    /// Mean Huber loss of the epoch's updates (`None` before the first).
+    pub mean_loss: Option<f64>,
+    /// Mean max_c Q(s, c) over the states the epoch visited.
+    pub mean_max_q: f64,
+    /// Cumulative counts.
+    pub env_steps: u64,
+    pub updates: u64,
+    pub replay: usize,
+    /// Screening / full evaluation run after this epoch, if any.
+    pub screen: Option<PolicyEval>,
+    pub eval: Option<PolicyEval>,
+    /// Wall time (s) of the epoch: all, in the executor (simulation and
+    /// MPC), in the network (acting forward passes and updates), and in
+    /// evaluations. Not part of the deterministic state.
+    pub wall_s: f64,
+    pub env_s: f64,
+    pub net_s: f64,
+    pub eval_s: f64,
+    /// Wall time since the run began (resumes included).
+    pub total_wall_s: f64,
+}
+
+/// Where a run stands against the targets.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct Progress {
+    /// First epoch whose training success reached `targets.train_success`.
+    pub train_target_epoch: Option<usize>,
+    /// Wall time (s) at the end of that epoch.
+    pub train_target_wall_s: Option<f64>,
+    /// Epoch after which the held-out evaluation passed.
+    pub targets_met_epoch: Option<usize>,
+    pub last_screen: Option<PolicyEval>,
+    pub last_eval: Option<PolicyEval>,
+}
+
+/// What a model file records about training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainingMetrics {
+    pub epochs: usize,
+    pub episodes: u64,
+    pub env_steps: u64,
+    pub updates: u64,
+    pub progress: Progress,
+    pub wall_s: f64,
+    /// The final evaluation, when one was run.
+    pub final_eval: Option<EvalRecord>,
+    pub per_epoch: Vec<EpochMetrics>,
+}
+
+/// Double-DQN (or DQN) targets for a batch: `y_i = r_i` for terminal
+/// transitions, else `r_i + γ Q_target(s′_i, a*_i)` with `a*_i = argmax_c
+/// Q_online(s′_i, c)` (`double_q`) or `argmax_c Q_target(s′_i, c)`.
+/// `next_online`, `next_target`: row-major `[batch][actions]`.
+pub fn q_targets(
+    rewards: &[f32],
+    terminal: &[bool],
+    next_online: &[f32],
+    next_target: &[f32],
+    actions: usize,
+    gamma: f32,
+    double_q: bool,
+) -> Vec<f32> {
+    rewards
+        .iter()
+        .enumerate()
+        .map(|(i, &r)| {
+            if terminal.get(i).copied().unwrap_or(true) || actions == 0 {
+                return r;
+            }
+            let row = |v: &[f32]| -> Vec<f32> { v.get(i * actions..(i + 1) * actions).unwrap_or(&[]).to_vec() };
+            let t = row(next_target);
+            if t.is_empty() {
+                return r;
+            }
+            let a = if double_q {
+                argmax(&row(next_online))
+            } else {
+                argmax(&t)
+            };
+            r + gamma * t.get(a).copied().unwrap_or(0.0)
+        })
+        .collect()
+}
+
+fn make_optimizer(o: &OptimConfig) -> ModuleOptimizer {
+    let wd = (o.weight_decay > 0.0).then(|| WeightDecayConfig::new(o.weight_decay as f32));
+    match o.kind {
+        OptimizerKind::Sgd => SgdConfig::new()
+            .with_momentum((o.momentum > 0.0).then(|| {
+                MomentumConfig::new()
+                    .with_momentum(o.momentum)
+                    .with_dampening(o.dampening)
+                    .with_nesterov(false)
+            }))
+            .with_weight_decay(wd)
+            .init(),
+        OptimizerKind::Adam => AdamConfig::new()
+            .with_beta_1(o.adam_beta1 as f32)
+            .with_beta_2(o.adam_beta2 as f32)
+            .with_epsilon(o.adam_epsilon as f32)
+            .with_weight_decay(wd)
+            .init(),
+    }
+}
+
+fn net_err(what: &str, e: impl std::fmt::Debug) -> LearnError {
+    LearnError::Network(format!("{what}: {e:?}"))
+}
+
+/// Trains a Q-network for one object and executor configuration.
+pub struct Trainer {
+    exec: Executor,
+    config: TrainConfig,
+    seed: u64,
+    scale: [f64; 3],
+    device: Device,
+    /// Always `Some` between calls (taken while the optimizer steps).
+    online: Option<QNet>,
+    optim: ModuleOptimizer,
+    huber: HuberLoss,
+    /// The online weights for acting, refreshed lazily after updates.
+    acting: Mlp,
+    acting_fresh: bool,
+    target: Mlp,
+    replay: ReplayBuffer,
+    rng: ChaCha8Rng,
+    epoch: usize,
+    updates: u64,
+    env_steps: u64,
+    episodes: u64,
+    metrics: Vec<EpochMetrics>,
+    progress: Progress,
+}
+
+#[derive(Serialize, Deserialize)]
+struct RngState {
+    seed: String,
+    stream: u64,
+    word_pos: String,
+}
+
+#[derive(Serialize, Deserialize)]
+struct CheckpointBody {
+    format: String,
+    version: u32,
+    object: ObjectMeta,
+    exec: ExecConfig,
+    config: TrainConfig,
+    seed: u64,
+    epoch: usize,
+    updates: u64,
+    env_steps: u64,
+    episodes: u64,
+    rng: RngState,
+    layer_sizes: Vec<usize>,
+    /// burnpack bytes (hex) of the online network, parameter ids included.
+    online: String,
+    /// burnpack bytes (hex) of the optimizer state.
+    optimizer: String,
+    /// Little-endian f32 weights (hex) of the target network.
+    target: String,
+    replay_capacity: usize,
+    replay_next: usize,
+    replay: String,
+    metrics: Vec<EpochMetrics>,
+    progress: Progress,
+}
+
+impl Trainer {
+    /// A fresh run: weights initialised from `seed`.
+    pub fn new(object: Object, exec: ExecConfig, config: TrainConfig, seed: u64) -> Result<Trainer, LearnError> {
+        config.validate()?;
+        let actions = object.push_points().len();
+        if actions == 0 {
+            return Err(bad("object.push_points", "the object has no push points"));
+        }
+        let exec = Executor::new(object, exec)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut sizes = vec![3];
+        sizes.extend(&config.net.hidden);
+        sizes.push(actions);
+        let net = Mlp::init(&sizes, &mut rng);
+        let device = Device::flex().autodiff();
+        let online = net.to_burn(&device);
+        let scale = Self::scale_for(&exec, &config);
+        Ok(Trainer {
+            optim: make_optimizer(&config.optimizer),
+            huber: HuberLossConfig::new(config.huber_delta as f32).init(),
+            replay: ReplayBuffer::new(config.replay_capacity),
+            exec,
+            config,
+            seed,
+            scale,
+            device,
+            online: Some(online),
+            acting: net.clone(),
+            acting_fresh: true,
+            target: net,
+            rng,
+            epoch: 0,
+            updates: 0,
+            env_steps: 0,
+            episodes: 0,
+            metrics: Vec::new(),
+            progress: Progress::default(),
+        })
+    }
+
+    fn scale_for(exec: &Executor, config: &TrainConfig) -> [f64; 3] {
+        config.state_scale.unwrap_or_else(|| {
+            let ws = exec.config().sim.workspace;
+            [
+                ((ws.max[0] - ws.min[0]) / 2.0).max(1e-3),
+                ((ws.max[1] - ws.min[1]) / 2.0).max(1e-3),
+                std::f64::consts::PI,
+            ]
+        })
+    }
+
+    pub fn executor(&self) -> &Executor {
+        &self.exec
+    }
+
+    pub fn config(&self) -> &TrainConfig {
+        &self.config
+    }
+
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// Completed epochs.
+    pub fn epoch(&self) -> usize {
+        self.epoch
+    }
+
+    pub fn metrics(&self) -> &[EpochMetrics] {
+        &self.metrics
+    }
+
+    pub fn progress(&self) -> &Progress {
+        &self.progress
+    }
+
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    pub fn replay(&self) -> &ReplayBuffer {
+        &self.replay
+    }
+
+    /// The input scale (Δx, Δy, Δθ divisors).
+    pub fn state_scale(&self) -> [f64; 3] {
+        self.scale
+    }
+
+    fn goal(&self) -> Pose {
+        Pose::new(self.config.goal[0], self.config.goal[1], self.config.goal[2])
+    }
+
+    fn online(&self) -> &QNet {
+        self.online
+            .as_ref()
+            .expect("the online network is present between calls")
+    }
+
+    /// The online network's weights.
+    pub fn online_weights(&self) -> Result<Mlp, LearnError> {
+        Mlp::from_burn(self.online())
+    }
+
+    /// The target network's weights.
+    pub fn target_weights(&self) -> &Mlp {
+        &self.target
+    }
+
+    /// The greedy policy of the current online network.
+    pub fn policy(&self) -> Result<QPolicy, LearnError> {
+        let ids = self.exec.object().push_points().iter().map(|p| p.id).collect();
+        Ok(QPolicy::from_parts(self.online_weights()?, ids, self.scale))
+    }
+
+    /// The current online network's Q-values for a batch of network inputs,
+    /// through burn (for checks against [`Mlp::forward`]).
+    pub fn burn_q_values(&self, inputs: &[[f32; 3]]) -> Result<Vec<Vec<f32>>, LearnError> {
+        let n = inputs.len();
+        if n == 0 {
+            return Ok(Vec::new());
+        }
+        let flat: Vec<f32> = inputs.iter().flatten().copied().collect();
+        let x = Tensor::<2>::from_data(TensorData::new(flat, [n, 3]), &self.device);
+        let out = to_vec(self.online().forward(x).detach().into_data())?;
+        let a = out.len() / n;
+        Ok(out.chunks(a.max(1)).map(|c| c.to_vec()).collect())
+    }
+
+    fn refresh_acting(&mut self) -> Result<(), LearnError> {
+        if !self.acting_fresh {
+            self.acting = Mlp::from_burn(self.online())?;
+            self.acting_fresh = true;
+        }
+        Ok(())
+    }
+
+    /// A random start pose and simulator seed from the trainer's RNG.
+    fn draw_start(&mut self) -> (Pose, u64) {
+        let ws = self.exec.config().sim.workspace;
+        let m = self.config.start_margin;
+        let coord = |lo: f64, hi: f64, rng: &mut ChaCha8Rng| {
+            let (a, b) = (lo + m, hi - m);
+            if b > a { rng.random_range(a..b) } else { (lo + hi) / 2.0 }
+        };
+        let x = coord(ws.min[0], ws.max[0], &mut self.rng);
+        let y = coord(ws.min[1], ws.max[1], &mut self.rng);
+        let t = self.rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        (Pose::new(x, y, t), self.rng.random::<u64>())
+    }
+
+    /// One gradient update on a sampled batch; returns the loss.
+    fn update(&mut self) -> Result<f32, LearnError> {
+        let b = self.config.batch_size;
+        let n = self.exec.object().push_points().len();
+        let idx = self.replay.sample(b, &mut self.rng);
+        let batch: Vec<Transition> = idx.iter().filter_map(|&i| self.replay.get(i).copied()).collect();
+        if batch.len() != b {
+            return Err(LearnError::Network("sampled an empty replay buffer".into()));
+        }
+        let mut xs = Vec::with_capacity(2 * b * 3);
+        xs.extend(batch.iter().flat_map(|t| t.state));
+        xs.extend(batch.iter().flat_map(|t| t.next));
+        let input = Tensor::<2>::from_data(TensorData::new(xs, [2 * b, 3]), &self.device);
+        let net = self.online.take().expect("online network present");
+        let out = net.forward(input);
+        let q = out.clone().slice([0..b, 0..n]);
+        let next_online = match to_vec(out.slice([b..2 * b, 0..n]).detach().into_data()) {
+            Ok(v) => v,
+            Err(e) => {
+                self.online = Some(net);
+                return Err(e);
+            }
+        };
+        let next_target: Vec<f32> = batch.iter().flat_map(|t| self.target.forward(&t.next)).collect();
+        let rewards: Vec<f32> = batch.iter().map(|t| t.reward).collect();
+        let terminal: Vec<bool> = batch.iter().map(|t| t.terminal).collect();
+        let y = q_targets(
+            &rewards,
+            &terminal,
+            &next_online,
+            &next_target,
+            n,
+            self.config.gamma as f32,
+            self.config.double_q,
+        );
+        let actions: Vec<i64> = batch.iter().map(|t| t.action as i64).collect();
+        let a = Tensor::<2, Int>::from_data(TensorData::new(actions, [b, 1]), &self.device);
+        let y = Tensor::<2>::from_data(TensorData::new(y, [b, 1]), &self.device);
+        let q_sa = q.gather(1, a);
+        let loss = self.huber.forward(q_sa, y, Reduction::Mean);
+        let loss_value = loss.clone().detach().into_scalar::<f32>();
+        let grads = loss.backward();
+        let grads = GradientsParams::from_grads(grads, &net);
+        let net = self.optim.step(self.config.optimizer.learning_rate, net, grads);
+        self.online = Some(net);
+        self.updates += 1;
+        self.acting_fresh = false;
+        if self.updates.is_multiple_of(self.config.target_update as u64) {
+            self.target = Mlp::from_burn(self.online())?;
+        }
+        Ok(loss_value)
+    }
+
+    /// Runs one epoch (see the module docs); with `check_targets`, also the
+    /// held-out evaluations of the stopping rule once training success has
+    /// reached its target.
+    pub fn train_epoch(&mut self, check_targets: bool) -> Result<EpochMetrics, LearnError> {
+        let wall = Instant::now();
+        let (mut env_s, mut net_s) = (0.0, 0.0);
+        let eps = self.config.epsilon(self.epoch);
+        let goal = self.goal();
+        let n = self.exec.object().push_points().len();
+        let ids: Vec<u32> = self.exec.object().push_points().iter().map(|p| p.id).collect();
+        let length = self.exec.length();
+        let (mut successes, mut oow, mut decisions, mut ret) = (0usize, 0usize, 0usize, 0.0f64);
+        let (mut loss_sum, mut loss_n) = (0.0f64, 0usize);
+        let (mut q_sum, mut q_n) = (0.0f64, 0usize);
+        let episodes = self.config.episodes_per_epoch;
+        for _ in 0..episodes {
+            let (start, sim_seed) = self.draw_start();
+            let t0 = Instant::now();
+            let mut run = self.exec.start(start, goal, sim_seed, false)?;
+            env_s += t0.elapsed().as_secs_f64();
+            let norm = reward::weighted_error(&run.measured(), &goal, length).max(reward::MIN_NORM);
+            while run.end().is_none() {
+                let pose = run.measured();
+                let s = state_features(&pose, &goal, &self.scale);
+                let t1 = Instant::now();
+                self.refresh_acting()?;
+                let q = self.acting.forward(&s);
+                net_s += t1.elapsed().as_secs_f64();
+                q_sum += q.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+                q_n += 1;
+                let explore = self.rng.random::<f64>() < eps;
+                let a = if explore {
+                    self.rng.random_range(0..n)
+                } else {
+                    argmax(&q)
+                };
+                let t2 = Instant::now();
+                self.exec.step(&mut run, ids[a])?;
+                env_s += t2.elapsed().as_secs_f64();
+                let next = run.measured();
+                let r = reward::reward(
+                    &StepOutcome {
+                        error_before: reward::weighted_error(&pose, &goal, length),
+                        error_after: reward::weighted_error(&next, &goal, length),
+                        norm,
+                        out_of_workspace: run.sim().out_of_workspace(),
+                        at_goal: self.exec.at_goal(&next, &goal),
+                    },
+                    self.config.alpha,
+                );
+                ret += r.total;
+                self.replay.push(Transition {
+                    state: s,
+                    action: a as u32,
+                    reward: r.total as f32,
+                    next: state_features(&next, &goal, &self.scale),
+                    terminal: r.terminal,
+                });
+                self.env_steps += 1;
+                if self.replay.len() >= self.config.warmup.max(1) {
+                    let t3 = Instant::now();
+                    for _ in 0..self.config.updates_per_step {
+                        loss_sum += self.update()? as f64;
+                        loss_n += 1;
+                    }
+                    net_s += t3.elapsed().as_secs_f64();
+                }
+            }
+            decisions += run.rounds().len();
+            match run.end() {
+                Some(EpisodeEnd::Success) => successes += 1,
+                Some(EpisodeEnd::OutOfWorkspace) => oow += 1,
+                _ => {}
+            }
+            self.episodes += 1;
+        }
+        self.epoch += 1;
+        let train_success = successes as f64 / episodes as f64;
+        let before_eval = wall.elapsed().as_secs_f64();
+        let total_before = self.metrics.last().map_or(0.0, |m| m.total_wall_s);
+        if self.progress.train_target_epoch.is_none() && train_success >= self.config.targets.train_success {
+            self.progress.train_target_epoch = Some(self.epoch);
+            self.progress.train_target_wall_s = Some(total_before + before_eval);
+        }
+        let (mut screen, mut full) = (None, None);
+        let t4 = Instant::now();
+        if check_targets && self.progress.train_target_epoch.is_some() && self.progress.targets_met_epoch.is_none() {
+            let t = self.config.targets;
+            let allowed = |rate: f64, k: usize| ((1.0 - rate) * k as f64 + 1e-9).floor() as usize;
+            let pass = |e: &PolicyEval, rate: f64| !e.aborted && e.success_rate >= rate;
+            let screened = if t.screen_episodes > 0 {
+                let s = self.evaluate_policy(
+                    t.screen_episodes,
+                    self.seed.wrapping_add(t.eval_seed_offset),
+                    Some(allowed(t.eval_success, t.screen_episodes)),
+                )?;
+                screen = Some(s);
+                self.progress.last_screen = Some(s);
+                pass(&s, t.eval_success)
+            } else {
+                true
+            };
+            if screened {
+                let e = self.evaluate_policy(
+                    t.eval_episodes,
+                    self.seed.wrapping_add(t.eval_seed_offset.wrapping_mul(2)),
+                    Some(allowed(t.stop_success, t.eval_episodes)),
+                )?;
+                full = Some(e);
+                self.progress.last_eval = Some(e);
+                if pass(&e, t.stop_success) {
+                    self.progress.targets_met_epoch = Some(self.epoch);
+                }
+            }
+        }
+        let eval_s = t4.elapsed().as_secs_f64();
+        let wall_s = wall.elapsed().as_secs_f64();
+        let m = EpochMetrics {
+            epoch: self.epoch,
+            epsilon: eps,
+            episodes,
+            successes,
+            train_success,
+            out_of_workspace: oow,
+            mean_decisions: decisions as f64 / episodes as f64,
+            mean_return: ret / episodes as f64,
+            mean_loss: (loss_n > 0).then(|| loss_sum / loss_n as f64),
+            mean_max_q: if q_n > 0 { q_sum / q_n as f64 } else { 0.0 },
+            env_steps: self.env_steps,
+            updates: self.updates,
+            replay: self.replay.len(),
+            screen,
+            eval: full,
+            wall_s,
+            env_s,
+            net_s,
+            eval_s,
+            total_wall_s: total_before + wall_s,
+        };
+        self.metrics.push(m.clone());
+        Ok(m)
+    }
+
+    /// Whether the stopping rule's targets have been met.
+    pub fn targets_met(&self) -> bool {
+        self.progress.targets_met_epoch.is_some()
+    }
+
+    /// Greedy evaluation of the current policy over `episodes` starts of
+    /// `eval::starts` with `seed`, stopping once failures exceed
+    /// `max_failures`.
+    pub fn evaluate_policy(
+        &self,
+        episodes: usize,
+        seed: u64,
+        max_failures: Option<usize>,
+    ) -> Result<PolicyEval, LearnError> {
+        let mut policy = self.policy()?;
+        let config = EvalConfig {
+            episodes,
+            seed,
+            goal: self.goal(),
+            start_margin: self.config.start_margin,
+        };
+        let (mut run_n, mut ok, mut failures, mut decisions, mut aborted) = (0, 0, 0, 0, false);
+        for (start, s) in eval::starts(&self.exec, &config) {
+            let run = self.exec.start(start, config.goal, s, false)?;
+            let e = self.exec.run_to_end(run, &mut policy)?;
+            run_n += 1;
+            decisions += e.decisions;
+            if e.success {
+                ok += 1;
+            } else {
+                failures += 1;
+                if max_failures.is_some_and(|m| failures > m) {
+                    aborted = true;
+                    break;
+                }
+            }
+        }
+        Ok(PolicyEval {
+            seed,
+            planned: episodes,
+            episodes: run_n,
+            successes: ok,
+            success_rate: ok as f64 / episodes.max(1) as f64,
+            aborted,
+            mean_decisions: decisions as f64 / run_n.max(1) as f64,
+        })
+    }
+
+    /// The full evaluation of the current greedy policy (`eval::evaluate`).
+    pub fn final_evaluation(&self, episodes: usize, seed: u64) -> Result<EvalRecord, LearnError> {
+        let policy = self.policy()?;
+        let config = EvalConfig {
+            episodes,
+            seed,
+            goal: self.goal(),
+            start_margin: self.config.start_margin,
+        };
+        let mut make = |_: u64| Box::new(policy.clone()) as Box<dyn crate::executor::Selector>;
+        let (s, _) = eval::evaluate(&self.exec, &config, &mut make)?;
+        Ok(EvalRecord {
+            seed,
+            episodes: s.episodes,
+            success_rate: s.success_rate,
+            decisions_mean: s.decisions.mean,
+            decisions_p90: s.decisions.p90,
+            path_length_mean: s.path_length.mean,
+            angle_path_mean: s.angle_path.mean,
+            switches_mean: s.switches.mean,
+            sim_time_s_mean: s.sim_time_s.mean,
+            out_of_workspace: s.out_of_workspace,
+        })
+    }
+
+    /// The training metrics so far.
+    pub fn training_metrics(&self, final_eval: Option<EvalRecord>) -> TrainingMetrics {
+        TrainingMetrics {
+            epochs: self.epoch,
+            episodes: self.episodes,
+            env_steps: self.env_steps,
+            updates: self.updates,
+            progress: self.progress,
+            wall_s: self.metrics.last().map_or(0.0, |m| m.total_wall_s),
+            final_eval,
+            per_epoch: self.metrics.clone(),
+        }
+    }
+
+    /// The model file of the current online network.
+    pub fn model_file(&self, final_eval: Option<EvalRecord>) -> Result<ModelFile, LearnError> {
+        Ok(ModelFile::new(
+            self.exec.object(),
+            self.exec.config(),
+            &self.config,
+            self.seed,
+            self.training_metrics(final_eval),
+            &self.online_weights()?,
+            self.scale,
+        ))
+    }
+
+    /// Writes everything a resumed run needs to `path` (atomically): the
+    /// first line is `switchpush-dqn-checkpoint <sha256 of the rest>`, the
+    /// rest one JSON document.
+    pub fn save_checkpoint(&self, path: &Path) -> Result<(), LearnError> {
+        let online = self
+            .online()
+            .clone()
+            .into_record()
+            .into_bytes()
+            .map_err(|e| net_err("saving the online network", e))?;
+        let optimizer = self
+            .optim
+            .into_bytes()
+            .map_err(|e| net_err("saving the optimizer", e))?;
+        let body = CheckpointBody {
+            format: CHECKPOINT_FORMAT.into(),
+            version: CHECKPOINT_VERSION,
+            object: ObjectMeta::of(self.exec.object()),
+            exec: *self.exec.config(),
+            config: self.config.clone(),
+            seed: self.seed,
+            epoch: self.epoch,
+            updates: self.updates,
+            env_steps: self.env_steps,
+            episodes: self.episodes,
+            rng: RngState {
+                seed: hex::encode(self.rng.get_seed()),
+                stream: self.rng.get_stream(),
+                word_pos: self.rng.get_word_pos().to_string(),
+            },
+            layer_sizes: self.target.sizes(),
+            online: hex::encode(&online[..]),
+            optimizer: hex::encode(&optimizer[..]),
+            target: hex::encode(self.target.to_bytes()),
+            replay_capacity: self.replay.capacity(),
+            replay_next: self.replay.next_slot(),
+            replay: hex::encode(self.replay.to_bytes()),
+            metrics: self.metrics.clone(),
+            progress: self.progress,
+        };
+        let json = serde_json::to_string(&body).map_err(|e| net_err("serialising the checkpoint", e))?;
+        let text = format!("{CHECKPOINT_FORMAT} {}\n{json}", sha256_hex(json.as_bytes()));
+        write_atomic(path, text.as_bytes())
+    }
+
+    /// Continues a run from a checkpoint written by [`save_checkpoint`](Self::save_checkpoint)
+    /// for `object` (another object or push-point set is an error).
+    pub fn resume(path: &Path, object: Object) -> Result<Trainer, LearnError> {
+        let origin = path.display().to_string();
+        let fmt = |message: String| LearnError::Format {
+            path: origin.clone(),
+            what: "checkpoint",
+            message,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| LearnError::Io {
+            path: origin.clone(),
+            message: e.to_string(),
+        })?;
+        let (head, json) = text.split_once('\n').ok_or_else(|| fmt("no header line".into()))?;
+        let expected = head
+            .strip_prefix(CHECKPOINT_FORMAT)
+            .map(str::trim)
+            .ok_or_else(|| fmt(format!("does not start with {CHECKPOINT_FORMAT:?}")))?;
+        let actual = sha256_hex(json.as_bytes());
+        if !actual.eq_ignore_ascii_case(expected) {
+            return Err(LearnError::Corrupt {
+                path: origin,
+                what: "checkpoint",
+                expected: expected.to_string(),
+                actual,
+            });
+        }
+        let b: CheckpointBody = serde_json::from_str(json).map_err(|e| fmt(e.to_string()))?;
+        if b.format != CHECKPOINT_FORMAT {
+            return Err(fmt(format!("format is {:?}", b.format)));
+        }
+        if b.version != CHECKPOINT_VERSION {
+            return Err(LearnError::Version {
+                path: origin,
+                what: "checkpoint",
+                found: b.version,
+                supported: CHECKPOINT_VERSION,
+            });
+        }
+        b.object.check(&object)?;
+        let mut t = Trainer::new(object, b.exec, b.config, b.seed)?;
+        let unhex = |field: &str, s: &str| hex::decode(s).map_err(|e| fmt(format!("{field}: {e}")));
+        if b.layer_sizes != t.target.sizes() {
+            return Err(fmt(format!(
+                "layer sizes {:?} do not match the configuration's {:?}",
+                b.layer_sizes,
+                t.target.sizes()
+            )));
+        }
+        let skeleton = t.online.take().expect("fresh network");
+        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(unhex("online", &b.online)?))
+            .map_err(|e| fmt(format!("online: {e}")))?;
+        t.online = Some(
+            skeleton
+                .try_load_record(record)
+                .map_err(|e| fmt(format!("online: {e}")))?,
+        );
+        t.optim = make_optimizer(&t.config.optimizer)
+            .from_bytes(Bytes::from_bytes_vec(unhex("optimizer", &b.optimizer)?))
+            .map_err(|e| fmt(format!("optimizer: {e}")))?;
+        t.target = Mlp::from_bytes(&b.layer_sizes, &unhex("target", &b.target)?)?;
+        t.acting = Mlp::from_burn(t.online())?;
+        t.acting_fresh = true;
+        let actions = t.exec.object().push_points().len();
+        t.replay = ReplayBuffer::from_bytes(b.replay_capacity, b.replay_next, &unhex("replay", &b.replay)?, actions)?;
+        let seed: [u8; 32] = unhex("rng.seed", &b.rng.seed)?
+            .try_into()
+            .map_err(|_| fmt("rng.seed: expected 32 bytes".into()))?;
+        let mut rng = ChaCha8Rng::from_seed(seed);
+        rng.set_stream(b.rng.stream);
+        rng.set_word_pos(
+            b.rng
+                .word_pos
+                .parse::<u128>()
+                .map_err(|e| fmt(format!("rng.word_pos: {e}")))?,
+        );
+        t.rng = rng;
+        t.epoch = b.epoch;
+        t.updates = b.updates;
+        t.env_steps = b.env_steps;
+        t.episodes = b.episodes;
+        if b.metrics.len() != b.epoch {
+            return Err(fmt(format!("{} epoch metrics for {} epochs", b.metrics.len(), b.epoch)));
+        }
+        t.metrics = b.metrics;
+        t.progress = b.progress;
+        Ok(t)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn epsilon_schedule() {
+        let c = TrainConfig::default();
+        assert_eq!(c.epsilon(0), 0.5);
+        assert!((c.epsilon(15) - 0.3).abs() < 1e-12);
+        assert_eq!(c.epsilon(30), 0.1);
+        assert_eq!(c.epsilon(1000), 0.1);
+    }
+}

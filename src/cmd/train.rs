@@ -1,0 +1,270 @@
+//! `switchpush train`: train a push-point selection policy (DQN) in
+//! simulation.
+//!
+//! A checkpoint is written after every epoch to `<--out>.ckpt` (for
+//! `models/t.spm`: `models/t.spm.ckpt`); `--resume` continues from it and
+//! ends where an uninterrupted run would. Without `--epochs` training stops
+//! once the targets are met (training success ≥ 0.75 in an epoch, then a
+//! greedy evaluation on held-out starts: a 30-episode screen ≥ 0.95, then
+//! 120 episodes ≥ 0.975, a margin over the 0.95 target), or at the hard cap
+//! (`--max-epochs`). The model is then
+//! evaluated once more on 120 fresh starts (`--eval-seed`) and written to
+//! `--out`.
+
+use super::common::ExecArgs;
+use crate::args;
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use switchpush_core::learn::{EpochMetrics, OptimizerKind, TrainConfig, Trainer};
+
+#[derive(Clone, Copy, ValueEnum)]
+enum OptimizerArg {
+    /// SGD with momentum 0.9, dampening 0 (the paper's).
+    Sgd,
+    Adam,
+}
+
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Built-in object name or JSON object file.
+    #[arg(long)]
+    object: String,
+    #[command(flatten)]
+    exec: ExecArgs,
+    /// Seed of the weights, the starts, exploration and replay.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The model file to write (its checkpoint goes to FILE.ckpt).
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    /// Train until this many epochs in total (a resumed run's earlier
+    /// epochs count); without it, until the targets are met.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Hard cap on epochs when training to the targets.
+    #[arg(long = "max-epochs", default_value_t = 200)]
+    max_epochs: usize,
+    /// Continue from the checkpoint next to --out.
+    #[arg(long)]
+    resume: bool,
+    /// Append one JSON line of metrics per epoch to this file.
+    #[arg(long, value_name = "FILE")]
+    log: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "sgd")]
+    optimizer: OptimizerArg,
+    /// Learning rate (default 1e-4, the paper's).
+    #[arg(long, value_parser = args::finite, allow_hyphen_values = true)]
+    lr: Option<f64>,
+    /// Hidden layer widths of the Q-network, e.g. 64,64 (default 10,10:
+    /// the paper's Table 2).
+    #[arg(long, value_name = "W1,W2,...", value_delimiter = ',')]
+    hidden: Option<Vec<usize>>,
+    /// Training episodes per epoch.
+    #[arg(long = "episodes-per-epoch")]
+    episodes_per_epoch: Option<usize>,
+    /// A JSON file of training hyperparameters (TrainConfig; missing fields
+    /// take their defaults). The flags above override it.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Episodes of the final evaluation (0: none).
+    #[arg(long = "eval-episodes", default_value_t = 120)]
+    eval_episodes: usize,
+    /// Seed of the final evaluation's starts.
+    #[arg(long = "eval-seed", default_value_t = 7)]
+    eval_seed: u64,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Mean time (µs) of one greedy decision (one forward pass) of the
+/// trained policy.
+fn decision_time_us(trainer: &Trainer) -> Result<f64> {
+    let policy = trainer.policy()?;
+    let goal = switchpush_core::Pose::default();
+    let n = 20_000;
+    let t = std::time::Instant::now();
+    let mut acc = 0u64;
+    for i in 0..n {
+        let f = i as f64 / n as f64;
+        let pose = switchpush_core::Pose::new(0.2 * f - 0.1, 0.1 - 0.2 * f, 6.0 * f - 3.0);
+        acc += policy.choose(&pose, &goal) as u64;
+    }
+    std::hint::black_box(acc);
+    Ok(t.elapsed().as_secs_f64() * 1e6 / n as f64)
+}
+
+/// `<out>.ckpt`.
+pub fn checkpoint_path(out: &Path) -> PathBuf {
+    let mut p = out.as_os_str().to_owned();
+    p.push(".ckpt");
+    PathBuf::from(p)
+}
+
+fn train_config(a: &TrainArgs) -> Result<TrainConfig> {
+    let mut config = match &a.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("--config {}", path.display()))?;
+            serde_json::from_str(&text)
+                .with_context(|| format!("--config {}: not a valid TrainConfig", path.display()))?
+        }
+        None => TrainConfig::default(),
+    };
+    config.optimizer.kind = match a.optimizer {
+        OptimizerArg::Sgd => OptimizerKind::Sgd,
+        OptimizerArg::Adam => OptimizerKind::Adam,
+    };
+    if let Some(lr) = a.lr {
+        config.optimizer.learning_rate = lr;
+    }
+    if let Some(h) = &a.hidden {
+        config.net.hidden = h.clone();
+    }
+    if let Some(n) = a.episodes_per_epoch {
+        config.episodes_per_epoch = n;
+    }
+    config.targets.max_epochs = a.max_epochs;
+    config.validate()?;
+    Ok(config)
+}
+
+fn bar(len: u64) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{bar:24} epoch {pos}/{len} {msg} [{elapsed_precise}, ETA {eta}]")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    pb
+}
+
+fn message(m: &EpochMetrics) -> String {
+    let loss = m.mean_loss.map_or("-".to_string(), |l| format!("{l:.3}"));
+    let mut s = format!(
+        "success {:.2} ε {:.2} loss {loss} decisions {:.1}",
+        m.train_success, m.epsilon, m.mean_decisions
+    );
+    if let Some(e) = m.eval.or(m.screen) {
+        s.push_str(&format!(" eval {}/{}", e.successes, e.planned));
+    }
+    s
+}
+
+pub fn run(a: TrainArgs) -> Result<()> {
+    let object = args::load_object(&a.object)?;
+    let exec = a.exec.config()?;
+    let config = train_config(&a)?;
+    if a.epochs == Some(0) {
+        bail!("--epochs: must be at least 1");
+    }
+    let ckpt = checkpoint_path(&a.out);
+    let mut trainer = if a.resume {
+        let t = Trainer::resume(&ckpt, object).with_context(|| "--resume")?;
+        if t.seed() != a.seed {
+            bail!("--seed: the checkpoint's run has seed {}, not {}", t.seed(), a.seed);
+        }
+        if t.executor().config() != &exec {
+            bail!("--method/--cone/--planar/--mu-c/--pusher-speed: differ from the checkpoint's run");
+        }
+        // The hard cap may change on resume; nothing else may.
+        let mut want = config.clone();
+        want.targets.max_epochs = t.config().targets.max_epochs;
+        if t.config() != &want {
+            bail!("--optimizer/--lr/--hidden/--episodes-per-epoch/--config: differ from the checkpoint's run");
+        }
+        t
+    } else {
+        Trainer::new(object, exec, config.clone(), a.seed)?
+    };
+    let fixed = a.epochs;
+    let cap = fixed.unwrap_or(a.max_epochs);
+    let mut log = match &a.log {
+        Some(path) => Some(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(a.resume)
+                .write(true)
+                .truncate(!a.resume)
+                .open(path)
+                .with_context(|| format!("--log {}", path.display()))?,
+        ),
+        None => None,
+    };
+    let pb = bar(cap as u64);
+    pb.set_position(trainer.epoch().min(cap) as u64);
+    while trainer.epoch() < cap && (fixed.is_some() || !trainer.targets_met()) {
+        let m = trainer.train_epoch(fixed.is_none())?;
+        trainer.save_checkpoint(&ckpt)?;
+        if let Some(f) = log.as_mut() {
+            writeln!(f, "{}", serde_json::to_string(&m)?).context("--log: writing")?;
+        }
+        pb.set_message(message(&m));
+        pb.set_position(m.epoch as u64);
+    }
+    pb.finish_and_clear();
+    let final_eval = if a.eval_episodes > 0 {
+        Some(trainer.final_evaluation(a.eval_episodes, a.eval_seed)?)
+    } else {
+        None
+    };
+    let model = trainer.model_file(final_eval)?;
+    model.save(&a.out)?;
+    let decision_us = decision_time_us(&trainer)?;
+    let p = trainer.progress();
+    let met = fixed.is_none() && trainer.targets_met();
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string(&json!({
+                "object": trainer.executor().object().name(),
+                "method": trainer.executor().config().method,
+                "seed": a.seed,
+                "optimizer": trainer.config().optimizer.kind,
+                "learning_rate": trainer.config().optimizer.learning_rate,
+                "epochs": trainer.epoch(),
+                "train_target_epoch": p.train_target_epoch,
+                "train_target_wall_s": p.train_target_wall_s,
+                "targets_met_epoch": p.targets_met_epoch,
+                "wall_s": model.metrics.wall_s,
+                "env_s": trainer.metrics().iter().map(|m| m.env_s).sum::<f64>(),
+                "net_s": trainer.metrics().iter().map(|m| m.net_s).sum::<f64>(),
+                "eval_s": trainer.metrics().iter().map(|m| m.eval_s).sum::<f64>(),
+                "updates": trainer.updates(),
+                "decision_us": decision_us,
+                "final_eval": final_eval,
+                "model": a.out.display().to_string(),
+                "checkpoint": ckpt.display().to_string(),
+            }))?
+        );
+    } else {
+        let first = match (p.train_target_epoch, p.train_target_wall_s) {
+            (Some(e), Some(w)) => format!("training success ≥ 0.75 first at epoch {e} ({w:.1} s)"),
+            _ => "training success never reached 0.75".to_string(),
+        };
+        let targets = if fixed.is_some() {
+            String::new()
+        } else if met {
+            format!("; targets met at epoch {}", p.targets_met_epoch.unwrap_or(0))
+        } else {
+            format!("; targets NOT met within {cap} epochs")
+        };
+        let eval = final_eval.map_or(String::new(), |e| {
+            format!(
+                "; evaluation success {:.3} over {} (seed {}), decisions {:.1}",
+                e.success_rate, e.episodes, e.seed, e.decisions_mean
+            )
+        });
+        println!(
+            "{}: {} epochs, {first}{targets}{eval}; {:.1} s; model {}",
+            trainer.executor().object().name(),
+            trainer.epoch(),
+            model.metrics.wall_s,
+            a.out.display()
+        );
+    }
+    Ok(())
+}
