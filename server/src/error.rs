@@ -1,0 +1,214 @@
+//! Errors: [`ApiError`], what a request gets back (a gRPC status or an HTTP
+//! status with a JSON body, both naming the offending field), and
+//! [`ServerError`], why the server could not start or stopped.
+
+use crate::store::StoreError;
+use serde::Serialize;
+use thiserror::Error;
+use tonic::Code;
+
+/// A request's error: a gRPC code, the field at fault (may be empty) and a
+/// message that starts with that field (`"train.object: unknown object
+/// \"hexagon\""`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ApiError {
+    pub code: Code,
+    pub field: String,
+    pub message: String,
+}
+
+impl std::fmt::Display for ApiError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for ApiError {}
+
+impl ApiError {
+    /// An error of `field`; the message becomes `"{field}: {message}"`.
+    pub fn new(code: Code, field: impl Into<String>, message: impl std::fmt::Display) -> ApiError {
+        let field = field.into();
+        let message = if field.is_empty() {
+            message.to_string()
+        } else {
+            format!("{field}: {message}")
+        };
+        ApiError { code, field, message }
+    }
+
+    pub fn invalid(field: impl Into<String>, message: impl std::fmt::Display) -> ApiError {
+        ApiError::new(Code::InvalidArgument, field, message)
+    }
+
+    pub fn not_found(field: impl Into<String>, message: impl std::fmt::Display) -> ApiError {
+        ApiError::new(Code::NotFound, field, message)
+    }
+
+    pub fn failed_precondition(field: impl Into<String>, message: impl std::fmt::Display) -> ApiError {
+        ApiError::new(Code::FailedPrecondition, field, message)
+    }
+
+    pub fn internal(message: impl std::fmt::Display) -> ApiError {
+        ApiError::new(Code::Internal, "", message)
+    }
+
+    /// A message that already starts with `field: ` (as core's errors do),
+    /// kept as it is; `prefix` is put in front of the field (e.g. `train.`).
+    pub fn from_prefixed(code: Code, prefix: &str, message: &str) -> ApiError {
+        let field = message
+            .split_once(": ")
+            .map(|(f, _)| f)
+            .filter(|f| !f.contains(' ') && !f.is_empty())
+            .unwrap_or("");
+        let field = format!("{prefix}{field}");
+        let message = format!("{prefix}{message}");
+        ApiError {
+            code,
+            field: field.trim_end_matches('.').to_string(),
+            message,
+        }
+    }
+
+    /// The same error with `prefix` in front of its field and message.
+    pub fn prefixed(mut self, prefix: &str) -> ApiError {
+        if !self.field.is_empty() {
+            self.field = format!("{prefix}{}", self.field);
+            self.message = format!("{prefix}{}", self.message);
+        }
+        self
+    }
+
+    /// The canonical name of the code (`INVALID_ARGUMENT`).
+    pub fn code_name(&self) -> &'static str {
+        code_name(self.code)
+    }
+
+    /// The HTTP status of the code (Google's mapping).
+    pub fn http_status(&self) -> u16 {
+        match self.code {
+            Code::Ok => 200,
+            Code::InvalidArgument | Code::FailedPrecondition | Code::OutOfRange => 400,
+            Code::Unauthenticated => 401,
+            Code::PermissionDenied => 403,
+            Code::NotFound => 404,
+            Code::AlreadyExists | Code::Aborted => 409,
+            Code::ResourceExhausted => 429,
+            Code::Cancelled => 499,
+            Code::Unimplemented => 501,
+            Code::Unavailable => 503,
+            Code::DeadlineExceeded => 504,
+            _ => 500,
+        }
+    }
+}
+
+/// The canonical upper-case name of a gRPC code.
+pub fn code_name(code: Code) -> &'static str {
+    match code {
+        Code::Ok => "OK",
+        Code::Cancelled => "CANCELLED",
+        Code::Unknown => "UNKNOWN",
+        Code::InvalidArgument => "INVALID_ARGUMENT",
+        Code::DeadlineExceeded => "DEADLINE_EXCEEDED",
+        Code::NotFound => "NOT_FOUND",
+        Code::AlreadyExists => "ALREADY_EXISTS",
+        Code::PermissionDenied => "PERMISSION_DENIED",
+        Code::ResourceExhausted => "RESOURCE_EXHAUSTED",
+        Code::FailedPrecondition => "FAILED_PRECONDITION",
+        Code::Aborted => "ABORTED",
+        Code::OutOfRange => "OUT_OF_RANGE",
+        Code::Unimplemented => "UNIMPLEMENTED",
+        Code::Internal => "INTERNAL",
+        Code::Unavailable => "UNAVAILABLE",
+        Code::DataLoss => "DATA_LOSS",
+        Code::Unauthenticated => "UNAUTHENTICATED",
+    }
+}
+
+impl From<StoreError> for ApiError {
+    fn from(e: StoreError) -> ApiError {
+        match e {
+            StoreError::NotFound { field, what } => ApiError::new(Code::NotFound, field, format!("{what} not found")),
+            StoreError::Invalid { field, message } => ApiError::new(Code::InvalidArgument, field, message),
+            StoreError::Conflict { field, message } => ApiError::new(Code::AlreadyExists, field, message),
+            StoreError::FailedPrecondition { field, message } => {
+                ApiError::new(Code::FailedPrecondition, field, message)
+            }
+            e @ StoreError::StaleLease { .. } => ApiError {
+                code: Code::FailedPrecondition,
+                field: "lease_id".into(),
+                message: e.to_string(),
+            },
+            e @ StoreError::Corrupt { .. } => ApiError::new(Code::DataLoss, "", e),
+            e => {
+                tracing::error!(error = %e, "store error");
+                ApiError::new(Code::Unavailable, "", e)
+            }
+        }
+    }
+}
+
+impl From<ApiError> for tonic::Status {
+    fn from(e: ApiError) -> tonic::Status {
+        tonic::Status::new(e.code, e.message)
+    }
+}
+
+/// The REST error body: `{"error": {"code", "field", "message"}}`.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct ErrorBody {
+    pub error: ErrorDetail,
+}
+
+/// The REST error detail.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct ErrorDetail {
+    /// The gRPC code's name, e.g. `INVALID_ARGUMENT`.
+    pub code: String,
+    /// The field at fault (empty when none).
+    pub field: String,
+    pub message: String,
+}
+
+impl axum::response::IntoResponse for ApiError {
+    fn into_response(self) -> axum::response::Response {
+        let status = axum::http::StatusCode::from_u16(self.http_status())
+            .unwrap_or(axum::http::StatusCode::INTERNAL_SERVER_ERROR);
+        let body = ErrorBody {
+            error: ErrorDetail {
+                code: self.code_name().to_string(),
+                field: self.field,
+                message: self.message,
+            },
+        };
+        (status, axum::Json(body)).into_response()
+    }
+}
+
+/// Why the server could not start, or stopped with an error.
+#[derive(Debug, Error)]
+pub enum ServerError {
+    /// Non-loopback listeners without tokens for a role.
+    #[error(
+        "{field}: the server listens on {addr}, which is not a loopback address, and no {field} are configured; \
+         refusing to run without authentication"
+    )]
+    TokensRequired {
+        field: &'static str,
+        addr: std::net::SocketAddr,
+    },
+    /// A configuration value that cannot be used.
+    #[error("{field}: {message}")]
+    Config { field: &'static str, message: String },
+    #[error("store: {0}")]
+    Store(#[from] StoreError),
+    #[error("listener: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("grpc: {0}")]
+    Grpc(#[from] tonic::transport::Error),
+    #[error("reflection: {0}")]
+    Reflection(String),
+    #[error("task: {0}")]
+    Join(String),
+}

@@ -1,0 +1,39 @@
+//! # switchpush-server
+//!
+//! The switchpush service: the `switchpush.v1` gRPC API (tonic) with
+//! standard health and reflection services, a REST mirror of it as JSON
+//! (axum, with an OpenAPI document), bearer-token authentication with client
+//! and worker roles, and the SQLite store (sqlx) behind the task queue.
+//!
+//! - [`server`]: [`ServerConfig`] and [`serve`], the entry point.
+//! - [`store`]: the SQLite store, its leases and the reaper's query.
+//! - [`api`]: the service layer both APIs call.
+//! - [`grpc`], [`rest`]: the two front ends.
+//! - [`auth`]: tokens and roles.
+//! - [`plan`]: the Plan call over `switchpush_core`.
+//! - [`types`], [`convert`]: the shared data types and their proto mapping.
+//! - [`error`]: request errors (gRPC status / JSON) and start-up errors.
+//!
+//! ```no_run
+//! # async fn run() -> Result<(), switchpush_server::ServerError> {
+//! let grpc = tokio::net::TcpListener::bind("127.0.0.1:50051").await?;
+//! let http = tokio::net::TcpListener::bind("127.0.0.1:8080").await?;
+//! let config = switchpush_server::ServerConfig::new("switchpush.db");
+//! switchpush_server::serve(config, grpc, http, std::future::pending()).await
+//! # }
+//! ```
+
+pub mod api;
+pub mod auth;
+pub mod convert;
+pub mod error;
+pub mod grpc;
+pub mod plan;
+pub mod rest;
+pub mod server;
+pub mod store;
+pub mod types;
+
+pub use error::{ApiError, ServerError};
+pub use server::{ServerConfig, serve};
+pub use store::{Store, StoreError, StoreOptions};

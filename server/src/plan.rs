@@ -1,0 +1,133 @@
+//! The Plan call: which push point, and the MPC's planned inputs over its
+//! horizon, for one measured pose — one decision and one MPC solve of the
+//! executor's round (`switchpush_core::executor`), for users who run their
+//! own control loop.
+//!
+//! The point is the one given, the learned policy's argmax (`QPolicy`), or
+//! the greedy selector's choice (a nominal-model lookahead from every point).
+//! The MPC is set up as `Executor::mpc_round` does: contact `c` = push point
+//! − CoM, its normal, the object's limit surface, μ_c of the simulator's
+//! defaults, and the round's MCR from the current CoM to the goal's CoM.
+
+use crate::error::ApiError;
+use crate::types::{PlanResponse, Pose, Vec2};
+use nalgebra::Point2;
+use switchpush_core::executor::{DecisionState, ExecConfig, Executor, GreedySelector, Selector};
+use switchpush_core::learn::QPolicy;
+use switchpush_core::mcr::Mcr;
+use switchpush_core::mpc::MpcController;
+use switchpush_core::{Object, geometry};
+
+fn finite_pose(field: &str, p: Option<Pose>) -> Result<geometry::Pose, ApiError> {
+    let p = p.ok_or_else(|| ApiError::invalid(field, "required"))?;
+    for (name, v) in [("x", p.x), ("y", p.y), ("theta", p.theta)] {
+        if !v.is_finite() {
+            return Err(ApiError::invalid(
+                format!("{field}.{name}"),
+                format!("must be finite, got {v}"),
+            ));
+        }
+    }
+    if p.x.abs() > 100.0 || p.y.abs() > 100.0 {
+        return Err(ApiError::invalid(field, "position must be within 100 m of the origin"));
+    }
+    Ok(geometry::Pose::new(p.x, p.y, p.theta))
+}
+
+/// Plans one decision for `object`. `push_point` 0 lets the policy (or the
+/// greedy selector when `policy` is `None`) choose.
+pub fn plan(
+    object: &Object,
+    pose: Option<Pose>,
+    goal: Option<Pose>,
+    push_point: u32,
+    policy: Option<&QPolicy>,
+) -> Result<PlanResponse, ApiError> {
+    let pose = finite_pose("pose", pose)?;
+    let goal = finite_pose("goal", goal)?;
+    let exec = Executor::new(object.clone(), ExecConfig::default()).map_err(ApiError::internal)?;
+    let mut q_values = Vec::new();
+    let id = if push_point != 0 {
+        if object.push_point(push_point).is_none() {
+            let ids: Vec<String> = object.push_points().iter().map(|p| p.id.to_string()).collect();
+            return Err(ApiError::invalid(
+                "push_point",
+                format!(
+                    "object {:?} has no push point {push_point}; its ids are {}",
+                    object.name(),
+                    ids.join(", ")
+                ),
+            ));
+        }
+        push_point
+    } else if let Some(policy) = policy {
+        q_values = policy.q_values_at(&pose, &goal).into_iter().map(f64::from).collect();
+        if policy.point_ids().is_empty() {
+            return Err(ApiError::failed_precondition("model", "the model has no push points"));
+        }
+        policy.choose(&pose, &goal)
+    } else {
+        let state = DecisionState {
+            object,
+            pose,
+            goal,
+            decision: 0,
+            previous: None,
+            pusher: None,
+        };
+        GreedySelector
+            .select(&state, &exec)
+            .map_err(|e| ApiError::failed_precondition("object", e))?
+    };
+    let pp = object
+        .push_point(id)
+        .ok_or_else(|| ApiError::internal(format!("push point {id} vanished")))?;
+    let radius = exec.config().sim.pusher_radius.unwrap_or(object.pusher_radius());
+    let pusher = pose.to_world(pp.pusher_centre(radius));
+    let com = exec.com_state(&pose);
+    let mut out = PlanResponse {
+        push_point: id,
+        q_values,
+        inputs: Vec::new(),
+        predicted: vec![Pose {
+            x: com[0],
+            y: com[1],
+            theta: com[2],
+        }],
+        at_goal: exec.at_goal(&pose, &goal),
+        solve_us: 0.0,
+        pusher_start: Vec2 {
+            x: pusher.x,
+            y: pusher.y,
+        },
+    };
+    if out.at_goal {
+        return Ok(out);
+    }
+    let mut cfg = exec.config().mpc;
+    cfg.mu_c = exec.config().sim.mu_c;
+    let c = pp.position - object.com();
+    let mut mpc = MpcController::new(cfg, c, pp.normal, object.limit_surface())
+        .map_err(|e| ApiError::failed_precondition("push_point", format!("cannot set up the MPC: {e}")))?;
+    let target = exec.com_state(&goal);
+    let mcr = Mcr::for_round(
+        Point2::new(com[0], com[1]),
+        Point2::new(target[0], target[1]),
+        &exec.config().mcr,
+    );
+    let sol = mpc
+        .solve(com, target, &mcr)
+        .map_err(|e| ApiError::failed_precondition("pose", format!("the MPC found no plan: {e}")))?;
+    out.inputs = sol.u.iter().map(|u| Vec2 { x: u.x, y: u.y }).collect();
+    out.predicted = sol
+        .predicted
+        .iter()
+        .map(|s| Pose {
+            x: s[0],
+            y: s[1],
+            theta: s[2],
+        })
+        .collect();
+    out.solve_us = sol.solve_time.as_secs_f64() * 1e6;
+    Ok(out)
+}

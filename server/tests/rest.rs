@@ -1,0 +1,371 @@
+//! The REST API: the same data as gRPC, error JSON naming the field, auth,
+//! and the OpenAPI document.
+
+mod common;
+
+use common::*;
+use serde_json::{Value, json};
+use switchpush_proto::v1 as pb;
+use switchpush_proto::v1::object_service_client::ObjectServiceClient;
+use switchpush_proto::v1::task_service_client::TaskServiceClient;
+use switchpush_proto::v1::worker_service_client::WorkerServiceClient;
+
+const T: Option<&str> = Some(CLIENT_TOKEN);
+
+#[tokio::test]
+async fn rest_reads_match_grpc() {
+    let s = TestServer::start(true).await;
+    let ch = s.channel().await;
+    let mut objects = ObjectServiceClient::with_interceptor(ch.clone(), bearer(CLIENT_TOKEN));
+    let mut tasks = TaskServiceClient::with_interceptor(ch.clone(), bearer(CLIENT_TOKEN));
+    let mut worker = WorkerServiceClient::with_interceptor(ch, bearer(WORKER_TOKEN));
+
+    // An object registered over REST reads the same over gRPC.
+    let (status, reg) = json(
+        s.http,
+        "POST",
+        "/api/v1/objects",
+        T,
+        Some(
+            json!({"name": "plate", "polygon": [{"x": -0.05, "y": -0.04}, {"x": 0.05, "y": -0.04},
+                                                 {"x": 0.05, "y": 0.04}, {"x": -0.05, "y": 0.04}],
+                    "generate_push_points": 4}),
+        ),
+    )
+    .await;
+    assert_eq!(status, 200, "{reg}");
+    assert_eq!(reg["version"], 1);
+    let g = step(
+        "get",
+        objects.get_object(pb::GetObjectRequest {
+            name: "plate".into(),
+            version: 0,
+        }),
+    )
+    .await
+    .unwrap()
+    .into_inner();
+    assert_eq!(reg["push_points"].as_array().unwrap().len(), g.push_points.len());
+    assert_eq!(reg["area"].as_f64().unwrap(), g.area);
+    assert_eq!(reg["h"].as_f64().unwrap(), g.h);
+    assert_eq!(reg["created_unix_ms"].as_i64().unwrap(), g.created_unix_ms);
+    for (r, p) in reg["push_points"].as_array().unwrap().iter().zip(&g.push_points) {
+        assert_eq!(r["id"], p.id);
+        assert_eq!(r["position"]["x"].as_f64().unwrap(), p.position.unwrap().x);
+        assert_eq!(r["normal"]["y"].as_f64().unwrap(), p.normal.unwrap().y);
+    }
+    let (_, one) = json(s.http, "GET", "/api/v1/objects/T?version=1", T, None).await;
+    assert_eq!(one["builtin"], true);
+    assert_eq!(one["name"], "T");
+    let (_, list) = json(s.http, "GET", "/api/v1/objects", T, None).await;
+    assert_eq!(list["objects"].as_array().unwrap().len(), 5);
+
+    // A task submitted over gRPC reads the same over REST.
+    let task = step(
+        "submit",
+        tasks.submit_task(pb::SubmitTaskRequest {
+            spec: Some(pb::submit_task_request::Spec::Train(pb::TrainSpec {
+                object: "plate".into(),
+                seed: 3,
+                ..Default::default()
+            })),
+            idempotency_key: String::new(),
+        }),
+    )
+    .await
+    .unwrap()
+    .into_inner();
+    let (status, rt) = json(s.http, "GET", &format!("/api/v1/tasks/{}", task.id), T, None).await;
+    assert_eq!(status, 200);
+    assert_eq!(rt["id"], task.id.as_str());
+    assert_eq!(rt["state"], "TASK_STATE_QUEUED");
+    assert_eq!(rt["kind"], "TASK_KIND_TRAIN");
+    assert_eq!(rt["train"]["object"], "plate");
+    assert_eq!(rt["train"]["object_version"], 1);
+    assert_eq!(rt["train"]["method"], "METHOD_SP_MPC");
+    assert_eq!(rt["created_unix_ms"].as_i64().unwrap(), task.created_unix_ms);
+
+    // One submitted over REST reads the same over gRPC.
+    let (status, rt2) = json(
+        s.http,
+        "POST",
+        "/api/v1/tasks",
+        T,
+        Some(json!({"evaluate": {"object": "T", "selector": "random", "episodes": 3}})),
+    )
+    .await;
+    assert_eq!(status, 200, "{rt2}");
+    let id2 = rt2["id"].as_str().unwrap().to_string();
+    let g2 = step("get", tasks.get_task(pb::GetTaskRequest { id: id2.clone() }))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(g2.kind, pb::TaskKind::Evaluate as i32);
+    let Some(pb::task::Spec::Evaluate(spec)) = g2.spec else {
+        panic!("evaluate spec")
+    };
+    assert_eq!((spec.selector.as_str(), spec.episodes), ("random", 3));
+
+    let (_, page) = json(s.http, "GET", "/api/v1/tasks?kind=TASK_KIND_TRAIN", T, None).await;
+    assert_eq!(page["tasks"].as_array().unwrap().len(), 1);
+    let (_, page) = json(s.http, "GET", "/api/v1/tasks?state=queued&page_size=1", T, None).await;
+    assert_eq!(page["tasks"].as_array().unwrap().len(), 1);
+    assert_eq!(page["tasks"][0]["id"], id2.as_str());
+    let token = page["next_page_token"].as_str().unwrap().to_string();
+    assert!(!token.is_empty());
+    let (_, page2) = json(
+        s.http,
+        "GET",
+        &format!("/api/v1/tasks?state=queued&page_size=1&page_token={token}"),
+        T,
+        None,
+    )
+    .await;
+    assert_eq!(page2["tasks"][0]["id"], task.id.as_str());
+
+    // A worker trains it; REST shows the events, the model and its weights.
+    let lease = step(
+        "lease",
+        worker.lease_task(pb::LeaseTaskRequest {
+            worker_id: "w".into(),
+            kinds: vec![pb::TaskKind::Train as i32],
+            lease_seconds: 30,
+        }),
+    )
+    .await
+    .unwrap()
+    .into_inner();
+    assert_eq!(lease.task.as_ref().unwrap().id, task.id);
+    // The plate is not a builtin: make a model file for it.
+    let bytes = {
+        use switchpush_core::learn::{TrainConfig, Trainer};
+        let (_, o) = json(s.http, "GET", "/api/v1/objects/plate", T, None).await;
+        let spec = switchpush_core::ObjectSpec {
+            name: "plate".into(),
+            polygon: o["polygon"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| [p["x"].as_f64().unwrap(), p["y"].as_f64().unwrap()])
+                .collect(),
+            com: Some([o["com"]["x"].as_f64().unwrap(), o["com"]["y"].as_f64().unwrap()]),
+            h: None,
+            pusher_radius: Some(o["pusher_radius"].as_f64().unwrap()),
+            push_points: Some(switchpush_core::object::PushPointsSpec::Given(
+                o["push_points"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|p| {
+                        [
+                            p["position"]["x"].as_f64().unwrap(),
+                            p["position"]["y"].as_f64().unwrap(),
+                        ]
+                    })
+                    .collect(),
+            )),
+        };
+        let object = switchpush_core::Object::from_spec(&spec).unwrap();
+        let trainer = Trainer::new(object, Default::default(), TrainConfig::default(), 3).unwrap();
+        serde_json::to_vec(&trainer.model_file(None).unwrap()).unwrap()
+    };
+    let model = step(
+        "upload",
+        worker.upload_model(pb::UploadModelRequest {
+            lease_id: lease.lease_id.clone(),
+            data: bytes.clone(),
+            parent_id: String::new(),
+        }),
+    )
+    .await
+    .unwrap()
+    .into_inner();
+    step(
+        "complete",
+        worker.complete_task(pb::CompleteTaskRequest {
+            lease_id: lease.lease_id.clone(),
+            success: true,
+            model_version: model.id.clone(),
+            ..Default::default()
+        }),
+    )
+    .await
+    .unwrap();
+    let (_, events) = json(s.http, "GET", &format!("/api/v1/tasks/{}/events", task.id), T, None).await;
+    let states: Vec<&str> = events["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|e| e["state"].as_str())
+        .collect();
+    assert_eq!(
+        states,
+        vec!["TASK_STATE_QUEUED", "TASK_STATE_LEASED", "TASK_STATE_SUCCEEDED"]
+    );
+    let (_, after) = json(
+        s.http,
+        "GET",
+        &format!("/api/v1/tasks/{}/events?after_seq=2", task.id),
+        T,
+        None,
+    )
+    .await;
+    assert_eq!(after["events"].as_array().unwrap().len(), 1);
+
+    let (_, models) = json(s.http, "GET", "/api/v1/models?object=plate", T, None).await;
+    assert_eq!(models["models"][0]["id"], model.id.as_str());
+    assert_eq!(models["models"][0]["sha256"], model.sha256.as_str());
+    let (status, m) = json(
+        s.http,
+        "POST",
+        &format!("/api/v1/models/{}/alias", model.id),
+        T,
+        Some(json!({"alias": "production"})),
+    )
+    .await;
+    assert_eq!(status, 200, "{m}");
+    assert_eq!(m["aliases"], json!(["production"]));
+    let (_, m) = json(s.http, "GET", &format!("/api/v1/models/{}", model.id), T, None).await;
+    assert_eq!(m["task_id"], task.id.as_str());
+    assert_eq!(m["size_bytes"].as_u64().unwrap(), bytes.len() as u64);
+    let (status, w) = step(
+        "weights",
+        http_get(s.http, &format!("/api/v1/models/{}/weights", model.id), T),
+    )
+    .await
+    .unwrap();
+    assert_eq!(status, 200);
+    assert_eq!(w, bytes);
+
+    // Plan over REST, with the alias.
+    let (status, plan) = json(
+        s.http,
+        "POST",
+        "/api/v1/plan",
+        T,
+        Some(
+            json!({"object": "plate", "pose": {"x": 0.1, "y": 0.05, "theta": 0.3}, "goal": {"x": 0, "y": 0, "theta": 0},
+                    "model": "production"}),
+        ),
+    )
+    .await;
+    assert_eq!(status, 200, "{plan}");
+    assert_eq!(plan["q_values"].as_array().unwrap().len(), 4);
+    assert_eq!(plan["inputs"].as_array().unwrap().len(), 10);
+
+    // Cancel over REST.
+    let (status, c) = json(s.http, "POST", &format!("/api/v1/tasks/{id2}/cancel"), T, None).await;
+    assert_eq!(status, 200);
+    assert_eq!(c["state"], "TASK_STATE_CANCELLED");
+    s.stop().await;
+}
+
+fn error_of(v: &Value) -> (&str, &str, &str) {
+    (
+        v["error"]["code"].as_str().unwrap_or(""),
+        v["error"]["field"].as_str().unwrap_or(""),
+        v["error"]["message"].as_str().unwrap_or(""),
+    )
+}
+
+#[tokio::test]
+async fn rest_errors_name_the_field() {
+    let s = TestServer::start(true).await;
+    let (status, e) = json(
+        s.http,
+        "POST",
+        "/api/v1/tasks",
+        T,
+        Some(json!({"train": {"object": "hexagon"}})),
+    )
+    .await;
+    assert_eq!(status, 400);
+    assert_eq!(
+        error_of(&e),
+        (
+            "INVALID_ARGUMENT",
+            "train.object",
+            "train.object: unknown object \"hexagon\""
+        )
+    );
+    let (status, e) = json(s.http, "GET", "/api/v1/tasks/nope", T, None).await;
+    assert_eq!(status, 404);
+    assert_eq!(error_of(&e).0, "NOT_FOUND");
+    assert_eq!(error_of(&e).1, "id");
+    let (status, e) = json(s.http, "GET", "/api/v1/tasks?state=sleeping", T, None).await;
+    assert_eq!(status, 400);
+    assert_eq!(error_of(&e).1, "state");
+    let (status, e) = json(s.http, "GET", "/api/v1/tasks?page_size=lots", T, None).await;
+    assert_eq!(status, 400);
+    assert_eq!(error_of(&e).1, "page_size");
+    let (status, e) = json(
+        s.http,
+        "POST",
+        "/api/v1/objects",
+        T,
+        Some(json!({"name": "bad name!", "polygon": [{"x": 0, "y": 0}, {"x": 0.1, "y": 0}, {"x": 0, "y": 0.1}]})),
+    )
+    .await;
+    assert_eq!(status, 400);
+    assert_eq!(error_of(&e).1, "name");
+    let (status, e) = json(
+        s.http,
+        "POST",
+        "/api/v1/plan",
+        T,
+        Some(json!({"object": "T", "goal": {"x": 0, "y": 0, "theta": 0}})),
+    )
+    .await;
+    assert_eq!(status, 400);
+    assert_eq!(error_of(&e), ("INVALID_ARGUMENT", "pose", "pose: required"));
+    let (status, e) = json(s.http, "POST", "/api/v1/plan", T, Some(json!({"object": 5}))).await;
+    assert_eq!(status, 400);
+    assert_eq!(error_of(&e).1, "body");
+    let (status, e) = json(s.http, "GET", "/api/v1/nothing-here", T, None).await;
+    assert_eq!(status, 404);
+    assert_eq!(error_of(&e).0, "NOT_FOUND");
+
+    // Auth.
+    let (status, e) = json(s.http, "GET", "/api/v1/objects", None, None).await;
+    assert_eq!(status, 401);
+    assert_eq!(error_of(&e).0, "UNAUTHENTICATED");
+    let (status, _) = json(s.http, "GET", "/api/v1/objects", Some("guess"), None).await;
+    assert_eq!(status, 401);
+    let (status, e) = json(s.http, "GET", "/api/v1/objects", Some(WORKER_TOKEN), None).await;
+    assert_eq!(status, 403);
+    assert_eq!(error_of(&e).0, "PERMISSION_DENIED");
+    let (status, _) = json(s.http, "GET", "/healthz", None, None).await;
+    assert_eq!(status, 200);
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn openapi_document_lists_the_paths() {
+    let s = TestServer::start(true).await;
+    let (status, doc) = json(s.http, "GET", "/api/v1/openapi.json", None, None).await;
+    assert_eq!(status, 200);
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
+    let paths = doc["paths"].as_object().unwrap();
+    for p in [
+        "/api/v1/objects",
+        "/api/v1/objects/{name}",
+        "/api/v1/tasks",
+        "/api/v1/tasks/{id}",
+        "/api/v1/tasks/{id}/cancel",
+        "/api/v1/tasks/{id}/events",
+        "/api/v1/models",
+        "/api/v1/models/{id}",
+        "/api/v1/models/{id}/weights",
+        "/api/v1/models/{id}/alias",
+        "/api/v1/plan",
+        "/healthz",
+    ] {
+        assert!(paths.contains_key(p), "{p} missing");
+    }
+    assert!(paths["/api/v1/tasks"].get("post").is_some());
+    assert!(paths["/api/v1/tasks"].get("get").is_some());
+    let schemas = doc["components"]["schemas"].as_object().unwrap();
+    assert!(schemas.contains_key("Task"));
+    assert!(schemas.contains_key("ErrorBody"));
+    s.stop().await;
+}
