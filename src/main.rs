@@ -25,6 +25,14 @@ enum Command {
     Eval(cmd::eval::EvalArgs),
     /// Train a push-point selection policy (DQN) in simulation.
     Train(cmd::train::TrainArgs),
+    /// Run the service: gRPC and REST servers with an embedded worker.
+    Serve(cmd::serve::ServeArgs),
+    /// Lease tasks from a server and run them.
+    Worker(cmd::worker::WorkerArgs),
+    /// Submit, list, watch and cancel tasks on a server.
+    Tasks(cmd::client::TasksArgs),
+    /// List, show, download and alias model versions on a server.
+    Models(cmd::client::ModelsArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -51,6 +59,10 @@ fn main() -> std::process::ExitCode {
         Command::Episode(a) => cmd::episode::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::Train(a) => cmd::train::run(a),
+        Command::Serve(a) => cmd::serve::run(a),
+        Command::Worker(a) => cmd::worker::run(a),
+        Command::Tasks(a) => cmd::client::tasks(a),
+        Command::Models(a) => cmd::client::models(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,8 +1,11 @@
 //! One module per subcommand.
 
+pub mod client;
 pub mod common;
 pub mod episode;
 pub mod eval;
 pub mod objects;
+pub mod serve;
 pub mod sim;
 pub mod train;
+pub mod worker;

@@ -29,6 +29,13 @@ enum Action {
         #[arg(long, value_name = "FILE")]
         svg: Option<PathBuf>,
     },
+    /// Register a custom object file on a running server.
+    Register {
+        /// A JSON object file.
+        file: PathBuf,
+        #[command(flatten)]
+        conn: super::client::Conn,
+    },
 }
 
 pub fn run(a: ObjectsArgs) -> Result<()> {
@@ -54,6 +61,7 @@ pub fn run(a: ObjectsArgs) -> Result<()> {
             }
             Ok(())
         }
+        Action::Register { file, conn } => super::client::register_object(&file, conn),
         Action::Show { name, json, svg } => {
             let object = args::load_object(&name)?;
             if let Some(path) = &svg {

@@ -1,0 +1,451 @@
+//! End to end: the server on ephemeral loopback ports with a temporary
+//! database and a real in-process worker, driven through the SDK and REST.
+//!
+//! - `train_watch_download_evaluate_plan_and_rest_agree`: register a box,
+//!   train it (2 epochs), watch the task to the end, fetch, download and
+//!   evaluate the model version, plan with it, and read the task and the
+//!   model version over REST.
+//! - `killed_worker_loses_at_most_an_epoch`: a worker killed after its first
+//!   checkpoint; a second worker resumes from it and the task succeeds once.
+//! - `cancel_reaches_a_running_worker`.
+
+use serde_json::{Value, json};
+use std::future::Future;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+use switchpush_sdk::proto::{self as pb, task_event::Event};
+use switchpush_sdk::{Client, SdkError};
+use switchpush_server::{ServerConfig, serve};
+use switchpush_worker::WorkerConfig;
+use tokio::sync::oneshot;
+use tokio_stream::StreamExt;
+
+const CLIENT: &str = "e2e-client";
+const WORKER: &str = "e2e-worker";
+
+async fn step<T>(what: &str, secs: u64, f: impl Future<Output = T>) -> T {
+    match tokio::time::timeout(Duration::from_secs(secs), f).await {
+        Ok(v) => v,
+        Err(_) => panic!("{what}: timed out after {secs} s"),
+    }
+}
+
+struct Service {
+    grpc: SocketAddr,
+    http: SocketAddr,
+    dir: PathBuf,
+    stop: Option<oneshot::Sender<()>>,
+    handle: tokio::task::JoinHandle<Result<(), switchpush_server::ServerError>>,
+}
+
+impl Service {
+    async fn start(name: &str) -> Service {
+        let dir = std::env::temp_dir().join(format!("switchpush-e2e-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut config = ServerConfig::new(dir.join("service.db"));
+        config.client_tokens = vec![CLIENT.into()];
+        config.worker_tokens = vec![WORKER.into()];
+        config.reaper_interval = Duration::from_millis(200);
+        let grpc = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let http = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let (ga, ha) = (grpc.local_addr().unwrap(), http.local_addr().unwrap());
+        let (tx, rx) = oneshot::channel::<()>();
+        let handle = tokio::spawn(serve(config, grpc, http, async move {
+            let _ = rx.await;
+        }));
+        Service {
+            grpc: ga,
+            http: ha,
+            dir,
+            stop: Some(tx),
+            handle,
+        }
+    }
+
+    fn url(&self) -> String {
+        format!("http://{}", self.grpc)
+    }
+
+    async fn client(&self) -> Client {
+        step("connect", 10, async {
+            loop {
+                match Client::connect(&self.url(), Some(CLIENT.into())).await {
+                    Ok(c) => return c,
+                    Err(_) => tokio::time::sleep(Duration::from_millis(50)).await,
+                }
+            }
+        })
+        .await
+    }
+
+    fn worker(&self, id: &str, lease_seconds: u32) -> WorkerConfig {
+        let mut w = WorkerConfig::new(self.url());
+        w.token = Some(WORKER.into());
+        w.client_token = Some(CLIENT.into());
+        w.worker_id = id.into();
+        w.lease_seconds = lease_seconds;
+        w.heartbeat = Duration::from_millis(300);
+        w.poll_interval = Duration::from_millis(100);
+        w.work_dir = self.dir.join(id);
+        w.eval_episodes = 2;
+        w
+    }
+
+    async fn stop(mut self) {
+        if let Some(tx) = self.stop.take() {
+            let _ = tx.send(());
+        }
+        step("server shutdown", 20, self.handle).await.unwrap().unwrap();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// A worker running in the background; dropping the stop sender stops it.
+struct RunningWorker {
+    stop: oneshot::Sender<()>,
+    handle: tokio::task::JoinHandle<Result<(), switchpush_worker::WorkerError>>,
+}
+
+fn spawn_worker(config: WorkerConfig) -> RunningWorker {
+    let (stop, rx) = oneshot::channel::<()>();
+    let handle = tokio::spawn(switchpush_worker::run(config, async move {
+        let _ = rx.await;
+    }));
+    RunningWorker { stop, handle }
+}
+
+impl RunningWorker {
+    async fn stop(self) {
+        let _ = self.stop.send(());
+        step("worker shutdown", 20, self.handle).await.unwrap().unwrap();
+    }
+}
+
+/// A small, quick training run: 1–2 episodes per epoch, a small network.
+fn train_spec(object: &str, epochs: u32, episodes_per_epoch: u32) -> pb::TrainSpec {
+    pb::TrainSpec {
+        object: object.into(),
+        method: pb::Method::SpMpc as i32,
+        seed: 3,
+        epochs,
+        config_json: json!({
+            "episodes_per_epoch": episodes_per_epoch,
+            "optimizer": {"kind": "adam", "learning_rate": 1e-3},
+            "net": {"hidden": [16, 16]},
+            "warmup": 8,
+            "batch_size": 8,
+            "updates_per_step": 1,
+            "eval_episodes": 2,
+        })
+        .to_string(),
+        ..Default::default()
+    }
+}
+
+/// A plain HTTP/1.1 GET: (status, JSON body).
+async fn rest_get(addr: SocketAddr, path: &str) -> (u16, Value) {
+    let path = path.to_string();
+    step(
+        &format!("GET {path}"),
+        10,
+        tokio::task::spawn_blocking(move || {
+            use std::io::{Read, Write};
+            let mut s = std::net::TcpStream::connect(addr).unwrap();
+            write!(
+                s,
+                "GET {path} HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {CLIENT}\r\nConnection: close\r\n\r\n"
+            )
+            .unwrap();
+            let mut buf = Vec::new();
+            s.read_to_end(&mut buf).unwrap();
+            let text = String::from_utf8(buf).unwrap();
+            let (head, body) = text.split_once("\r\n\r\n").unwrap();
+            assert!(
+                !head.to_ascii_lowercase().contains("transfer-encoding: chunked"),
+                "{head}"
+            );
+            let status: u16 = head.split_whitespace().nth(1).unwrap().parse().unwrap();
+            (status, serde_json::from_str(body).unwrap_or(Value::String(body.into())))
+        }),
+    )
+    .await
+    .unwrap()
+}
+
+fn describe(e: &pb::TaskEvent) -> String {
+    match &e.event {
+        Some(Event::State(s)) => format!("state:{}", pb::TaskState::try_from(*s).unwrap().as_str_name()),
+        Some(Event::Epoch(m)) => format!("epoch:{}", m.epoch),
+        Some(Event::Episode(_)) => "episode".into(),
+        Some(Event::ProgressJson(_)) => "progress".into(),
+        None => "none".into(),
+    }
+}
+
+async fn collect(c: &Client, id: &str, secs: u64) -> Vec<pb::TaskEvent> {
+    step("watch to the end", secs, async {
+        let mut out = Vec::new();
+        let mut s = c.watch_task(id, 0);
+        while let Some(e) = s.next().await {
+            out.push(e.expect("event"));
+        }
+        out
+    })
+    .await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn train_watch_download_evaluate_plan_and_rest_agree() {
+    let svc = Service::start("main").await;
+    let c = svc.client().await;
+    let worker = spawn_worker(svc.worker("w-main", 10));
+
+    // A custom object: a 10 cm × 6 cm box.
+    let (hx, hy) = (0.05, 0.03);
+    let boxed = step(
+        "register",
+        10,
+        c.register_object(pb::RegisterObjectRequest {
+            name: "box".into(),
+            polygon: [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
+                .iter()
+                .map(|&(x, y)| pb::Vec2 { x, y })
+                .collect(),
+            generate_push_points: 4,
+            ..Default::default()
+        }),
+    )
+    .await
+    .unwrap();
+    assert_eq!((boxed.name.as_str(), boxed.version), ("box", 1));
+    assert_eq!(boxed.push_points.len(), 4);
+    let listed = step("list objects", 10, c.list_objects()).await.unwrap();
+    assert!(listed.iter().any(|o| o.name == "box") && listed.iter().any(|o| o.name == "T"));
+
+    // Train, watching from the start.
+    let task = step("submit train", 10, c.submit_train(train_spec("box", 2, 1)))
+        .await
+        .unwrap();
+    let events = collect(&c, &task.id, 40).await;
+    let kinds: Vec<String> = events.iter().map(describe).collect();
+    let seqs: Vec<u64> = events.iter().map(|e| e.seq).collect();
+    assert_eq!(seqs, (1..=events.len() as u64).collect::<Vec<_>>());
+    let epochs: Vec<&String> = kinds.iter().filter(|k| k.starts_with("epoch:")).collect();
+    assert_eq!(epochs, ["epoch:1", "epoch:2"], "{kinds:?}");
+    assert_eq!(kinds.last().unwrap(), "state:TASK_STATE_SUCCEEDED", "{kinds:?}");
+    let done = step("get task", 10, c.get_task(&task.id)).await.unwrap();
+    assert_eq!(done.state(), pb::TaskState::Succeeded, "{}", done.error);
+    assert_eq!(done.worker_id, "w-main");
+    let result: Value = serde_json::from_str(&done.result_json).unwrap();
+    assert_eq!(result["epochs"], 2);
+    assert_eq!(result["final_eval"]["episodes"], 2);
+
+    // The model version, its metrics, its bytes.
+    let models = step("list models", 10, c.list_models(Some("box"))).await.unwrap();
+    assert_eq!(models.len(), 1);
+    let model = step("get model", 10, c.get_model(&done.model_version)).await.unwrap();
+    assert_eq!(model, models[0]);
+    assert_eq!((model.object.as_str(), model.object_version, model.seed), ("box", 1, 3));
+    assert_eq!(model.task_id, task.id);
+    let metrics: Value = serde_json::from_str(&model.metrics_json).unwrap();
+    assert_eq!(metrics["epochs"], 2, "{metrics}");
+    let bytes = step("download", 10, c.download_model(&model.id)).await.unwrap();
+    assert_eq!(bytes.len() as u64, model.size_bytes);
+    let file = switchpush_core::learn::ModelFile::parse(std::str::from_utf8(&bytes).unwrap(), "download").unwrap();
+    assert_eq!(file.object.name, "box");
+    assert_eq!(file.config.episodes_per_epoch, 1);
+    let aliased = step("alias", 10, c.set_alias(&model.id, "production")).await.unwrap();
+    assert_eq!(aliased.aliases, ["production"]);
+    let e = step("unknown model", 10, c.download_model("nope")).await.unwrap_err();
+    assert!(
+        matches!(e, SdkError::NotFound { .. } | SdkError::InvalidArgument { .. }),
+        "{e:?}"
+    );
+
+    // Evaluate it.
+    let eval = step(
+        "submit evaluate",
+        10,
+        c.submit_evaluate(pb::EvaluateSpec {
+            object: "box".into(),
+            model: model.id.clone(),
+            episodes: 2,
+            seed: 5,
+            ..Default::default()
+        }),
+    )
+    .await
+    .unwrap();
+    let done_eval = step("wait evaluate", 40, c.wait_for_task(&eval.id, Duration::from_secs(40)))
+        .await
+        .unwrap();
+    assert_eq!(done_eval.state(), pb::TaskState::Succeeded, "{}", done_eval.error);
+    let summary: Value = serde_json::from_str(&done_eval.result_json).unwrap();
+    assert_eq!(summary["episodes"], 2, "{summary}");
+    assert_eq!(summary["object"], "box");
+    let rate = summary["success_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&rate));
+    let eval_events = collect(&c, &eval.id, 10).await;
+    let episodes: Vec<&pb::EpisodeResult> = eval_events
+        .iter()
+        .filter_map(|e| match &e.event {
+            Some(Event::Episode(r)) => Some(r),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(episodes.len(), 2);
+    assert!(episodes.iter().all(|r| !r.episode_id.is_empty()));
+    let successes = episodes.iter().filter(|r| r.success).count() as f64;
+    assert!((successes / 2.0 - rate).abs() < 1e-9);
+
+    // Plan with it, by alias.
+    let plan = step(
+        "plan",
+        10,
+        c.plan(pb::PlanRequest {
+            object: "box".into(),
+            pose: Some(pb::Pose {
+                x: 0.1,
+                y: -0.05,
+                theta: 0.5,
+            }),
+            goal: Some(pb::Pose::default()),
+            model: "production".into(),
+            ..Default::default()
+        }),
+    )
+    .await
+    .unwrap();
+    assert!(boxed.push_points.iter().any(|p| p.id == plan.push_point), "{plan:?}");
+    assert_eq!(plan.q_values.len(), 4);
+    assert!(!plan.inputs.is_empty());
+
+    // REST: the same task and model version.
+    let (status, t) = rest_get(svc.http, &format!("/api/v1/tasks/{}", task.id)).await;
+    assert_eq!(status, 200, "{t}");
+    assert_eq!(t["id"], task.id.as_str());
+    assert_eq!(t["state"], "TASK_STATE_SUCCEEDED");
+    assert_eq!(t["model_version"], done.model_version.as_str());
+    assert_eq!(t["result_json"], done.result_json.as_str());
+    assert_eq!(t["attempts"], done.attempts);
+    let (status, m) = rest_get(svc.http, &format!("/api/v1/models/{}", model.id)).await;
+    assert_eq!(status, 200, "{m}");
+    assert_eq!(m["sha256"], model.sha256.as_str());
+    assert_eq!(m["metrics_json"], model.metrics_json.as_str());
+    assert_eq!(m["size_bytes"], model.size_bytes);
+    assert_eq!(m["aliases"], json!(["production"]));
+
+    worker.stop().await;
+    svc.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn killed_worker_loses_at_most_an_epoch() {
+    let svc = Service::start("kill").await;
+    let c = svc.client().await;
+    let task = step("submit", 10, c.submit_train(train_spec("T", 3, 1))).await.unwrap();
+    // Short leases, so the killed worker's lapses quickly.
+    let first = spawn_worker(svc.worker("w-doomed", 2));
+    step("first checkpoint", 40, async {
+        let mut s = c.watch_task(&task.id, 0);
+        while let Some(e) = s.next().await {
+            if matches!(e.unwrap().event, Some(Event::Epoch(ref m)) if m.epoch == 1) {
+                return;
+            }
+        }
+        panic!("the task ended before its first epoch");
+    })
+    .await;
+    // Kill it: its future is dropped mid-training, nothing is completed.
+    first.handle.abort();
+    let _ = first.handle.await;
+    let second = spawn_worker(svc.worker("w-rescue", 10));
+    let events = collect(&c, &task.id, 50).await;
+    let kinds: Vec<String> = events.iter().map(describe).collect();
+    let done = step("get", 10, c.get_task(&task.id)).await.unwrap();
+    assert_eq!(done.state(), pb::TaskState::Succeeded, "{} {kinds:?}", done.error);
+    assert_eq!(done.worker_id, "w-rescue");
+    assert_eq!(done.attempts, 2);
+    // The second attempt started from the checkpoint, past epoch 1.
+    let starts: Vec<Value> = events
+        .iter()
+        .filter_map(|e| match &e.event {
+            Some(Event::ProgressJson(j)) => Some(serde_json::from_str(j).unwrap()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(starts.len(), 2, "{starts:?}");
+    assert_eq!(starts[0]["resumed"], false);
+    assert_eq!(starts[1]["resumed"], true);
+    assert!(starts[1]["start_epoch"].as_u64().unwrap() >= 1, "{starts:?}");
+    let resumed_at = events
+        .iter()
+        .position(|e| matches!(&e.event, Some(Event::ProgressJson(j)) if j.contains("\"resumed\":true")))
+        .unwrap();
+    let after: Vec<u32> = events[resumed_at..]
+        .iter()
+        .filter_map(|e| match &e.event {
+            Some(Event::Epoch(m)) => Some(m.epoch),
+            _ => None,
+        })
+        .collect();
+    assert!(!after.is_empty() && after[0] > 1, "{kinds:?}");
+    assert_eq!(*after.last().unwrap(), 3);
+    // One success event, one model version.
+    assert_eq!(kinds.iter().filter(|k| *k == "state:TASK_STATE_SUCCEEDED").count(), 1);
+    let models = step("models", 10, c.list_models(Some("T"))).await.unwrap();
+    assert_eq!(models.len(), 1);
+    let metrics: Value = serde_json::from_str(&models[0].metrics_json).unwrap();
+    assert_eq!(metrics["epochs"], 3, "{metrics}");
+    second.stop().await;
+    svc.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cancel_reaches_a_running_worker() {
+    let svc = Service::start("cancel").await;
+    let c = svc.client().await;
+    let worker = spawn_worker(svc.worker("w-cancel", 10));
+    // Many epochs: it would run for minutes.
+    let task = step("submit", 10, c.submit_train(train_spec("L", 500, 1)))
+        .await
+        .unwrap();
+    step("running", 40, async {
+        let mut s = c.watch_task(&task.id, 0);
+        while let Some(e) = s.next().await {
+            if matches!(e.unwrap().event, Some(Event::Epoch(_))) {
+                return;
+            }
+        }
+        panic!("the task ended before its first epoch");
+    })
+    .await;
+    let t = step("cancel", 10, c.cancel_task(&task.id)).await.unwrap();
+    assert!(t.cancel_requested || t.state() == pb::TaskState::Cancelled);
+    let done = step("wait cancelled", 30, c.wait_for_task(&task.id, Duration::from_secs(30)))
+        .await
+        .unwrap();
+    assert_eq!(done.state(), pb::TaskState::Cancelled, "{}", done.error);
+    assert!(done.model_version.is_empty());
+    // The worker is free again: a queued evaluation runs.
+    let eval = step(
+        "submit evaluate",
+        10,
+        c.submit_evaluate(pb::EvaluateSpec {
+            object: "L".into(),
+            selector: "greedy".into(),
+            episodes: 1,
+            ..Default::default()
+        }),
+    )
+    .await
+    .unwrap();
+    let done = step("evaluate", 40, c.wait_for_task(&eval.id, Duration::from_secs(40)))
+        .await
+        .unwrap();
+    assert_eq!(done.state(), pb::TaskState::Succeeded, "{}", done.error);
+    worker.stop().await;
+    svc.stop().await;
+}
