@@ -26,6 +26,8 @@ enum Command {
     /// Train a push-point selection policy (DQN) in simulation.
     Train(cmd::train::TrainArgs),
     /// Run the service: gRPC and REST servers with an embedded worker.
+    /// Load-test the service on loopback: concurrent Plan calls, then a burst of tasks.
+    Loadtest(cmd::loadtest::LoadtestArgs),
     Serve(cmd::serve::ServeArgs),
     /// Lease tasks from a server and run them.
     Worker(cmd::worker::WorkerArgs),
@@ -60,6 +62,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Train(a) => cmd::train::run(a),
         Command::Serve(a) => cmd::serve::run(a),
+        Command::Loadtest(a) => cmd::loadtest::run(a),
         Command::Worker(a) => cmd::worker::run(a),
         Command::Tasks(a) => cmd::client::tasks(a),
         Command::Models(a) => cmd::client::models(a),

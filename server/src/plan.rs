@@ -107,17 +107,25 @@ pub fn plan(
     let mut cfg = exec.config().mpc;
     cfg.mu_c = exec.config().sim.mu_c;
     let c = pp.position - object.com();
-    let mut mpc = MpcController::new(cfg, c, pp.normal, object.limit_surface())
-        .map_err(|e| ApiError::failed_precondition("push_point", format!("cannot set up the MPC: {e}")))?;
+    // Building a controller (clarabel's set-up and symbolic factorisation)
+    // costs several solves, so controllers are pooled per contact and reset
+    // (they keep no plan between calls).
+    let key = ControllerKey::new(object, id, c, pp.normal, cfg);
+    let mut mpc = match take_controller(&key) {
+        Some(m) => m,
+        None => MpcController::new(cfg, c, pp.normal, object.limit_surface())
+            .map_err(|e| ApiError::failed_precondition("push_point", format!("cannot set up the MPC: {e}")))?,
+    };
+    mpc.reset();
     let target = exec.com_state(&goal);
     let mcr = Mcr::for_round(
         Point2::new(com[0], com[1]),
         Point2::new(target[0], target[1]),
         &exec.config().mcr,
     );
-    let sol = mpc
-        .solve(com, target, &mcr)
-        .map_err(|e| ApiError::failed_precondition("pose", format!("the MPC found no plan: {e}")))?;
+    let sol = mpc.solve(com, target, &mcr);
+    give_back_controller(key, mpc);
+    let sol = sol.map_err(|e| ApiError::failed_precondition("pose", format!("the MPC found no plan: {e}")))?;
     out.inputs = sol.u.iter().map(|u| Vec2 { x: u.x, y: u.y }).collect();
     out.predicted = sol
         .predicted
@@ -130,4 +138,61 @@ pub fn plan(
         .collect();
     out.solve_us = sol.solve_time.as_secs_f64() * 1e6;
     Ok(out)
+}
+
+/// Identifies a contact's controller: the object, the point, its geometry
+/// and the MPC settings (bit patterns, so a changed object never reuses a
+/// stale controller).
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+struct ControllerKey {
+    object: String,
+    point: u32,
+    bits: [u64; 5],
+    config: String,
+}
+
+impl ControllerKey {
+    fn new(
+        object: &Object,
+        point: u32,
+        c: nalgebra::Vector2<f64>,
+        n: nalgebra::Vector2<f64>,
+        cfg: switchpush_core::mpc::MpcConfig,
+    ) -> ControllerKey {
+        ControllerKey {
+            object: object.name().to_string(),
+            point,
+            bits: [
+                c.x.to_bits(),
+                c.y.to_bits(),
+                n.x.to_bits(),
+                n.y.to_bits(),
+                object.limit_surface().h.to_bits(),
+            ],
+            config: format!("{cfg:?}"),
+        }
+    }
+}
+
+/// Idle controllers per contact, at most this many each.
+const POOL_PER_CONTACT: usize = 64;
+
+type Pool = std::sync::Mutex<std::collections::HashMap<ControllerKey, Vec<MpcController>>>;
+
+fn pool() -> &'static Pool {
+    static POOL: std::sync::OnceLock<Pool> = std::sync::OnceLock::new();
+    POOL.get_or_init(Default::default)
+}
+
+fn take_controller(key: &ControllerKey) -> Option<MpcController> {
+    let mut p = pool().lock().unwrap_or_else(|e| e.into_inner());
+    p.get_mut(key).and_then(Vec::pop)
+}
+
+fn give_back_controller(key: ControllerKey, mpc: MpcController) {
+    let mut p = pool().lock().unwrap_or_else(|e| e.into_inner());
+    let idle = p.entry(key).or_default();
+    if idle.len() < POOL_PER_CONTACT {
+        idle.push(mpc);
+    }
 }

@@ -173,8 +173,10 @@ pub async fn serve(
                 .max_encoding_message_size(MAX_MESSAGE_BYTES),
             worker,
         ))
+        // TCP_NODELAY: without it small responses wait for delayed ACKs
+        // (about 40 ms per call under concurrent load).
         .serve_with_incoming_shutdown(
-            tokio_stream::wrappers::TcpListenerStream::new(grpc),
+            tonic::transport::server::TcpIncoming::from(grpc).with_nodelay(Some(true)),
             stopped(stop_rx.clone()),
         );
 

@@ -1,0 +1,225 @@
+//! `switchpush loadtest`: the service under load on loopback.
+//!
+//! Two phases: many concurrent SDK clients calling Plan for a fixed time
+//! (calls per second and latency percentiles), then a burst of submitted
+//! tasks, after which every task id must be listed exactly once. Without
+//! `--server` it starts its own server (no worker, so the tasks stay queued)
+//! on 127.0.0.1 ephemeral ports with a temporary database, and stops it at
+//! the end. All traffic stays on loopback.
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+use switchpush_sdk::{Client, proto as pb};
+
+#[derive(Args)]
+pub struct LoadtestArgs {
+    /// A running server's gRPC URL; without it an in-process server is started.
+    #[arg(long)]
+    server: Option<String>,
+    /// A client token (env SWITCHPUSH_TOKEN).
+    #[arg(long, env = "SWITCHPUSH_TOKEN")]
+    token: Option<String>,
+    /// Concurrent Plan clients (each its own connection).
+    #[arg(long, default_value_t = 32)]
+    clients: usize,
+    /// Length of the Plan phase (s).
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Tasks to submit in the second phase (0 skips it).
+    #[arg(long, default_value_t = 10_000)]
+    tasks: usize,
+    /// Concurrent submitters in the second phase.
+    #[arg(long = "submitters", default_value_t = 32)]
+    submitters: usize,
+}
+
+pub fn run(a: LoadtestArgs) -> Result<()> {
+    if a.clients == 0 || a.clients > 4096 {
+        bail!("--clients: must be 1 to 4096, got {}", a.clients);
+    }
+    if !(a.seconds.is_finite() && a.seconds > 0.0 && a.seconds <= 3600.0) {
+        bail!("--seconds: must be in (0, 3600], got {}", a.seconds);
+    }
+    if a.submitters == 0 || a.submitters > 4096 {
+        bail!("--submitters: must be 1 to 4096, got {}", a.submitters);
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    rt.block_on(load(a))
+}
+
+async fn load(a: LoadtestArgs) -> Result<()> {
+    let (url, server) = match &a.server {
+        Some(url) => (url.clone(), None),
+        None => {
+            let dir = std::env::temp_dir().join(format!("switchpush-loadtest-{}", std::process::id()));
+            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+            let grpc = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+            let http = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+            let url = format!("http://{}", grpc.local_addr()?);
+            let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+            let config = switchpush_server::ServerConfig::new(dir.join("loadtest.db"));
+            let handle = tokio::spawn(switchpush_server::serve(config, grpc, http, async move {
+                let _ = rx.await;
+            }));
+            (url, Some((tx, handle, dir)))
+        }
+    };
+    let first = connect(&url, &a.token).await?;
+
+    // Phase 1: Plan. A fixed push point (#3 of T) so that each call is one
+    // MPC solve, the path a user's own control loop takes every step.
+    let request = pb::PlanRequest {
+        object: "T".into(),
+        object_version: 1,
+        pose: Some(pb::Pose {
+            x: 0.03,
+            y: -0.12,
+            theta: 0.2,
+        }),
+        goal: Some(pb::Pose {
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+        }),
+        model: String::new(),
+        push_point: 3,
+    };
+    first.plan(request.clone()).await.context("a first Plan call")?;
+    let deadline = Instant::now() + Duration::from_secs_f64(a.seconds);
+    let mut workers = Vec::new();
+    for _ in 0..a.clients {
+        let client = connect(&url, &a.token).await?;
+        let req = request.clone();
+        workers.push(tokio::spawn(async move {
+            let mut lat = Vec::new();
+            let mut errors = 0usize;
+            while Instant::now() < deadline {
+                let t = Instant::now();
+                match client.plan(req.clone()).await {
+                    Ok(_) => lat.push(t.elapsed()),
+                    Err(_) => errors += 1,
+                }
+            }
+            (lat, errors)
+        }));
+    }
+    let start = Instant::now();
+    let mut lat = Vec::new();
+    let mut errors = 0;
+    for w in workers {
+        let (l, e) = w.await?;
+        lat.extend(l);
+        errors += e;
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    lat.sort();
+    let pct = |p: f64| {
+        lat.get(((lat.len() as f64 * p) as usize).min(lat.len().saturating_sub(1)))
+            .copied()
+    };
+    let ms = |d: Option<Duration>| d.map_or(f64::NAN, |d| d.as_secs_f64() * 1e3);
+    println!(
+        "plan: {} clients, {} calls in {:.1} s = {:.0} calls/s; latency p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms; {} errors",
+        a.clients,
+        lat.len(),
+        elapsed,
+        lat.len() as f64 / elapsed,
+        ms(pct(0.5)),
+        ms(pct(0.9)),
+        ms(pct(0.99)),
+        ms(lat.last().copied()),
+        errors
+    );
+
+    // Phase 2: submit tasks, then list them all back.
+    if a.tasks > 0 {
+        let before = all_task_ids(&first).await?;
+        let start = Instant::now();
+        let per = a.tasks.div_ceil(a.submitters);
+        let mut subs = Vec::new();
+        for s in 0..a.submitters {
+            let client = connect(&url, &a.token).await?;
+            let n = per.min(a.tasks.saturating_sub(s * per));
+            subs.push(tokio::spawn(async move {
+                let mut ids = Vec::with_capacity(n);
+                for i in 0..n {
+                    let spec = pb::EvaluateSpec {
+                        object: "T".into(),
+                        selector: "random".into(),
+                        episodes: 1,
+                        seed: (s * per + i) as u64,
+                        ..Default::default()
+                    };
+                    ids.push(client.submit_evaluate(spec).await.map(|t| t.id));
+                }
+                ids
+            }));
+        }
+        let mut submitted = Vec::with_capacity(a.tasks);
+        for s in subs {
+            for id in s.await? {
+                submitted.push(id.context("submitting a task")?);
+            }
+        }
+        let secs = start.elapsed().as_secs_f64();
+        let listed = all_task_ids(&first).await?;
+        let mut counts: HashMap<&str, usize> = HashMap::new();
+        for id in &listed {
+            *counts.entry(id.as_str()).or_default() += 1;
+        }
+        let once = submitted
+            .iter()
+            .filter(|id| counts.get(id.as_str()) == Some(&1))
+            .count();
+        println!(
+            "tasks: {} submitted in {:.1} s = {:.0} submissions/s; listed afterwards {} ({} before); {} of {} present exactly once",
+            submitted.len(),
+            secs,
+            submitted.len() as f64 / secs,
+            listed.len(),
+            before.len(),
+            once,
+            submitted.len()
+        );
+        if once != submitted.len() || listed.len() != before.len() + submitted.len() {
+            bail!(
+                "tasks: {} of {} submitted tasks are not listed exactly once",
+                submitted.len() - once,
+                submitted.len()
+            );
+        }
+    }
+    if let Some((tx, handle, dir)) = server {
+        let _ = tx.send(());
+        handle.await?.context("the in-process server")?;
+        std::fs::remove_dir_all(&dir).ok();
+    }
+    Ok(())
+}
+
+async fn connect(url: &str, token: &Option<String>) -> Result<Client> {
+    Client::connect(url, token.clone())
+        .await
+        .with_context(|| format!("connecting to {url}"))
+}
+
+async fn all_task_ids(client: &Client) -> Result<Vec<String>> {
+    let mut ids = Vec::new();
+    let mut token = String::new();
+    loop {
+        let page = client
+            .list_tasks(None, None, 1000, &token)
+            .await
+            .context("listing tasks")?;
+        ids.extend(page.tasks.into_iter().map(|t| t.id));
+        if page.next_page_token.is_empty() {
+            return Ok(ids);
+        }
+        token = page.next_page_token;
+    }
+}
