@@ -62,7 +62,6 @@ pub fn object_svg(object: &Object) -> Result<String, VizError> {
 }
 
 fn draw_object(root: &DrawingArea<SVGBackend<'_>, Shift>, object: &Object) -> Result<(), VizError> {
-    root.fill(&WHITE).map_err(err)?;
     let poly = footprint_mm(object);
     let mut extent = poly.clone();
     extent.push((0.0, 0.0));
@@ -73,20 +72,7 @@ fn draw_object(root: &DrawingArea<SVGBackend<'_>, Shift>, object: &Object) -> Re
         object.polygon().area() * 1e6,
         object.limit_surface().h * 1e3
     );
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, ("sans-serif", 20))
-        .margin(15)
-        .x_label_area_size(40)
-        .y_label_area_size(50)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("x in {B} (mm)")
-        .y_desc("y in {B} (mm)")
-        .light_line_style(WHITE)
-        .draw()
-        .map_err(err)?;
+    let mut chart = mm_chart(root, title, "{B}", (x0, x1), (y0, y1))?;
 
     chart
         .draw_series(std::iter::once(Polygon::new(poly.clone(), FILL.mix(0.6).filled())))
@@ -156,10 +142,11 @@ fn draw_object(root: &DrawingArea<SVGBackend<'_>, Shift>, object: &Object) -> Re
     Ok(())
 }
 
-/// A chart in millimetres of {W} over a square range, titled.
-fn world_chart<'a, 'b>(
+/// A chart in millimetres of `frame` ({B} or {W}) over a range, titled.
+fn mm_chart<'a, 'b>(
     root: &'a DrawingArea<SVGBackend<'b>, Shift>,
     title: String,
+    frame: &str,
     (x0, x1): (f64, f64),
     (y0, y1): (f64, f64),
 ) -> Result<ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>, VizError> {
@@ -173,8 +160,8 @@ fn world_chart<'a, 'b>(
         .map_err(err)?;
     chart
         .configure_mesh()
-        .x_desc("x in {W} (mm)")
-        .y_desc("y in {W} (mm)")
+        .x_desc(format!("x in {frame} (mm)"))
+        .y_desc(format!("y in {frame} (mm)"))
         .light_line_style(WHITE)
         .draw()
         .map_err(err)?;
@@ -208,7 +195,13 @@ pub fn push_svg(
     let mut buf = String::new();
     {
         let root = SVGBackend::with_string(&mut buf, (720, 720)).into_drawing_area();
-        let mut chart = world_chart(&root, format!("{}: simulated push", object.name()), (x0, x1), (y0, y1))?;
+        let mut chart = mm_chart(
+            &root,
+            format!("{}: simulated push", object.name()),
+            "{W}",
+            (x0, x1),
+            (y0, y1),
+        )?;
         let k = outlines.max(2).min(samples.len());
         for i in 0..k {
             let idx = if k == 1 { 0 } else { i * (samples.len() - 1) / (k - 1) };
@@ -272,7 +265,7 @@ pub fn episode_svg(object: &Object, episode: &switchpush_core::executor::Episode
             episode.decisions,
             episode.switches
         );
-        let mut chart = world_chart(&root, title, (x0, x1), (y0, y1))?;
+        let mut chart = mm_chart(&root, title, "{W}", (x0, x1), (y0, y1))?;
         // MCRs.
         for r in &episode.rounds {
             if let Some(m) = &r.mcr {
