@@ -119,23 +119,26 @@ pub fn evaluate(
         let mut selector = make_selector(seed);
         let run = exec.start(start, config.goal, seed, false)?;
         let e = exec.run_to_end(run, selector.as_mut())?;
-        out.push(eval_episode(start, seed, &e));
+        out.push(EvalEpisode::of(start, seed, &e));
     }
     Ok((summarise(&out), out))
 }
 
-fn eval_episode(start: Pose, seed: u64, e: &Episode) -> EvalEpisode {
-    EvalEpisode {
-        start: start.as_array(),
-        seed,
-        success: e.success,
-        out_of_workspace: e.end == crate::executor::EpisodeEnd::OutOfWorkspace,
-        decisions: e.decisions,
-        switches: e.switches,
-        path_length: e.path_length,
-        angle_path: e.angle_path,
-        sim_time_s: e.sim_time_s,
-        wall_time_s: e.wall_time_s,
+impl EvalEpisode {
+    /// The evaluation record of an episode played from `start` with `seed`.
+    pub fn of(start: Pose, seed: u64, e: &Episode) -> EvalEpisode {
+        EvalEpisode {
+            start: start.as_array(),
+            seed,
+            success: e.success,
+            out_of_workspace: e.end == crate::executor::EpisodeEnd::OutOfWorkspace,
+            decisions: e.decisions,
+            switches: e.switches,
+            path_length: e.path_length,
+            angle_path: e.angle_path,
+            sim_time_s: e.sim_time_s,
+            wall_time_s: e.wall_time_s,
+        }
     }
 }
 

@@ -745,18 +745,7 @@ fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Optio
         };
         let run = exec.start(start, config.goal, seed, false).map_err(|e| e.to_string())?;
         let e = exec.run_to_end(run, selector.as_mut()).map_err(|e| e.to_string())?;
-        let ep = EvalEpisode {
-            start: start.as_array(),
-            seed,
-            success: e.success,
-            out_of_workspace: e.end == switchpush_core::executor::EpisodeEnd::OutOfWorkspace,
-            decisions: e.decisions,
-            switches: e.switches,
-            path_length: e.path_length,
-            angle_path: e.angle_path,
-            sim_time_s: e.sim_time_s,
-            wall_time_s: e.wall_time_s,
-        };
+        let ep = EvalEpisode::of(start, seed, &e);
         let mut v = serde_json::to_value(&ep).map_err(|e| e.to_string())?;
         v["rounds"] = serde_json::to_value(&e.rounds).unwrap_or(json!([]));
         job.send(Msg::Episode {
