@@ -1,8 +1,9 @@
 //! # switchpush-sdk
 //!
 //! An async client of the switchpush service over gRPC (tonic): register
-//! objects, submit tasks and watch them as a stream, fetch and download
-//! model versions, set aliases and plan.
+//! objects, submit tasks and watch them as a stream, read a task's episodes
+//! (with their trajectories) and the workers, fetch and download model
+//! versions, set aliases and plan.
 //!
 //! ```no_run
 //! # async fn run() -> Result<(), switchpush_sdk::SdkError> {
@@ -27,6 +28,8 @@ use tonic::transport::{Channel, Endpoint};
 /// The `switchpush.v1` protocol types (requests, responses, enums).
 pub use switchpush_proto::v1 as proto;
 pub use tokio_stream::Stream;
+/// The gRPC status and code of the raw clients' errors.
+pub use tonic::{Code, Status};
 
 /// Largest message the client accepts (model files).
 pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
@@ -192,6 +195,51 @@ pub fn is_final(state: pb::TaskState) -> bool {
 /// final state event.
 pub type TaskEventStream = tokio_stream::wrappers::ReceiverStream<Result<pb::TaskEvent, SdkError>>;
 
+/// Reassembles a model file from its `DownloadModel` chunks and checks it
+/// against the version's size and sha256 ([`SdkError::Integrity`] when they
+/// differ). Used by [`Client::download_model`] and by workers, which
+/// download through `WorkerService`.
+pub async fn collect_model(
+    version: &pb::ModelVersion,
+    stream: &mut tonic::Streaming<pb::ModelChunk>,
+) -> Result<Vec<u8>, SdkError> {
+    let mut data = Vec::with_capacity(version.size_bytes.min(MAX_MESSAGE_BYTES as u64) as usize);
+    while let Some(chunk) = stream.message().await? {
+        if chunk.offset != data.len() as u64 {
+            return Err(SdkError::Integrity {
+                message: format!("chunk at offset {} after {} bytes", chunk.offset, data.len()),
+            });
+        }
+        if chunk.total_bytes != version.size_bytes {
+            return Err(SdkError::Integrity {
+                message: format!(
+                    "chunk says {} bytes in total, the version {}",
+                    chunk.total_bytes, version.size_bytes
+                ),
+            });
+        }
+        data.extend_from_slice(&chunk.data);
+    }
+    check_model(version, &data)?;
+    Ok(data)
+}
+
+/// Checks model file bytes against the version's size and sha256.
+pub fn check_model(version: &pb::ModelVersion, data: &[u8]) -> Result<(), SdkError> {
+    if data.len() as u64 != version.size_bytes {
+        return Err(SdkError::Integrity {
+            message: format!("received {} bytes, expected {}", data.len(), version.size_bytes),
+        });
+    }
+    let sha = hex::encode(Sha256::digest(data));
+    if !sha.eq_ignore_ascii_case(&version.sha256) {
+        return Err(SdkError::Integrity {
+            message: format!("sha256 {sha} does not match the recorded {}", version.sha256),
+        });
+    }
+    Ok(())
+}
+
 /// A connection to a switchpush server. Cheap to clone; clones share the
 /// HTTP/2 connection.
 #[derive(Debug, Clone)]
@@ -226,6 +274,7 @@ impl Client {
     /// The raw `TaskService` client.
     pub fn tasks(&self) -> pb::task_service_client::TaskServiceClient<AuthChannel> {
         pb::task_service_client::TaskServiceClient::new(self.channel.clone())
+            .max_decoding_message_size(MAX_MESSAGE_BYTES)
     }
 
     /// The raw `ModelService` client.
@@ -388,6 +437,56 @@ impl Client {
             })?
     }
 
+    // ----- episodes and workers -----
+
+    /// One page of a task's stored episodes, oldest first, without their
+    /// trajectories and rounds (`page_size` 0: the server's default;
+    /// `page_token` from the previous page).
+    pub async fn list_episodes(
+        &self,
+        task_id: &str,
+        page_size: u32,
+        page_token: &str,
+    ) -> Result<pb::ListEpisodesResponse, SdkError> {
+        let req = pb::ListEpisodesRequest {
+            task_id: task_id.to_string(),
+            page_size,
+            page_token: page_token.to_string(),
+        };
+        Ok(self.tasks().list_episodes(req).await?.into_inner())
+    }
+
+    /// Every stored episode of a task, oldest first (all pages), without
+    /// their trajectories and rounds.
+    pub async fn all_episodes(&self, task_id: &str) -> Result<Vec<pb::Episode>, SdkError> {
+        let mut out = Vec::new();
+        let mut token = String::new();
+        loop {
+            let page = self.list_episodes(task_id, 1000, &token).await?;
+            out.extend(page.episodes);
+            if page.next_page_token.is_empty() {
+                return Ok(out);
+            }
+            token = page.next_page_token;
+        }
+    }
+
+    /// One episode with its rounds and trajectory.
+    pub async fn get_episode(&self, id: &str) -> Result<pb::Episode, SdkError> {
+        let req = pb::GetEpisodeRequest { id: id.to_string() };
+        Ok(self.tasks().get_episode(req).await?.into_inner())
+    }
+
+    /// The workers the server has seen, by id, with the tasks each holds.
+    pub async fn list_workers(&self) -> Result<Vec<pb::WorkerInfo>, SdkError> {
+        Ok(self
+            .tasks()
+            .list_workers(pb::ListWorkersRequest {})
+            .await?
+            .into_inner()
+            .workers)
+    }
+
     // ----- models -----
 
     /// Model versions, of one object or (`None`) all.
@@ -431,35 +530,7 @@ impl Client {
             ..Default::default()
         };
         let mut stream = self.models().download_model(req).await?.into_inner();
-        let mut data = Vec::with_capacity(version.size_bytes as usize);
-        while let Some(chunk) = stream.message().await? {
-            if chunk.offset != data.len() as u64 {
-                return Err(SdkError::Integrity {
-                    message: format!("chunk at offset {} after {} bytes", chunk.offset, data.len()),
-                });
-            }
-            if chunk.total_bytes != version.size_bytes {
-                return Err(SdkError::Integrity {
-                    message: format!(
-                        "chunk says {} bytes in total, the version {}",
-                        chunk.total_bytes, version.size_bytes
-                    ),
-                });
-            }
-            data.extend_from_slice(&chunk.data);
-        }
-        if data.len() as u64 != version.size_bytes {
-            return Err(SdkError::Integrity {
-                message: format!("received {} bytes, expected {}", data.len(), version.size_bytes),
-            });
-        }
-        let sha = hex::encode(Sha256::digest(&data));
-        if !sha.eq_ignore_ascii_case(&version.sha256) {
-            return Err(SdkError::Integrity {
-                message: format!("sha256 {sha} does not match the recorded {}", version.sha256),
-            });
-        }
-        Ok(data)
+        collect_model(&version, &mut stream).await
     }
 
     /// Points `alias` of the version's object at model version `id`.
@@ -509,5 +580,25 @@ mod tests {
                 ..
             }
         ));
+    }
+
+    #[test]
+    fn check_model_accepts_only_the_recorded_size_and_sha256() {
+        let data = b"{\"format\": \"switchpush-model\"}";
+        let good = pb::ModelVersion {
+            size_bytes: data.len() as u64,
+            sha256: hex::encode(Sha256::digest(data)).to_uppercase(),
+            ..Default::default()
+        };
+        assert_eq!(check_model(&good, data), Ok(()));
+        let short = pb::ModelVersion {
+            size_bytes: data.len() as u64 + 1,
+            ..good.clone()
+        };
+        assert!(matches!(check_model(&short, data), Err(SdkError::Integrity { .. })));
+        let mut other = data.to_vec();
+        other[0] = b'[';
+        let e = check_model(&good, &other).unwrap_err();
+        assert!(e.to_string().contains("does not match"), "{e}");
     }
 }

@@ -1,7 +1,8 @@
 //! Bearer-token authentication with two roles: client tokens for the public
 //! services (objects, tasks, models, plan; the REST API) and worker tokens
-//! for `WorkerService`. A token of the other role is `PERMISSION_DENIED`; a
-//! missing or unknown one `UNAUTHENTICATED`.
+//! for `WorkerService` (which also serves the object and model reads a task
+//! needs, so a worker needs no client token). A token of the other role is
+//! `PERMISSION_DENIED`; a missing or unknown one `UNAUTHENTICATED`.
 //!
 //! A role with no tokens configured is open; [`Auth::check_startup`] allows
 //! that only on loopback addresses (and the server logs a warning), and

@@ -421,3 +421,41 @@ pub fn plan(r: &t::PlanResponse) -> pb::PlanResponse {
         pusher_start: Some(vec2(r.pusher_start)),
     }
 }
+
+// ----- episodes and workers -----
+
+pub fn episode_record(e: &t::Episode) -> pb::Episode {
+    pb::Episode {
+        id: e.id.clone(),
+        task_id: e.task_id.clone(),
+        object: e.object.clone(),
+        object_version: e.object_version,
+        live: e.live,
+        cell_id: e.cell_id.clone(),
+        success: e.success,
+        abort_reason: e.abort_reason.clone(),
+        metrics_json: e.metrics_json.clone(),
+        rounds_json: e.rounds_json.clone(),
+        trajectory_points: e.trajectory_points,
+        trajectory: e
+            .trajectory
+            .iter()
+            .map(|p| pb::TrajectoryPoint {
+                t: p.t,
+                pose: Some(pose(p.pose)),
+                pusher: Some(vec2(p.pusher)),
+                round: p.round,
+            })
+            .collect(),
+        created_unix_ms: e.created_unix_ms,
+    }
+}
+
+pub fn worker_info(w: &t::WorkerInfo) -> pb::WorkerInfo {
+    pb::WorkerInfo {
+        id: w.id.clone(),
+        first_seen_unix_ms: w.first_seen_unix_ms,
+        last_seen_unix_ms: w.last_seen_unix_ms,
+        active_tasks: w.active_tasks.clone(),
+    }
+}

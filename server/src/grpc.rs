@@ -26,6 +26,33 @@ fn ok<T>(r: Result<T, ApiError>) -> Reply<T> {
     r.map(Response::new).map_err(Status::from)
 }
 
+/// A model file as a stream of `ModelChunk`s (one empty chunk for an empty
+/// file).
+async fn download(api: &Api, r: &pb::GetModelRequest) -> Reply<BoxStream<pb::ModelChunk>> {
+    let (_, bytes) = api.model_weights(&r.id, &r.object, &r.alias).await?;
+    let total = bytes.len() as u64;
+    let chunks: Vec<Result<pb::ModelChunk, Status>> = if bytes.is_empty() {
+        vec![Ok(pb::ModelChunk {
+            data: Vec::new(),
+            offset: 0,
+            total_bytes: 0,
+        })]
+    } else {
+        bytes
+            .chunks(CHUNK_BYTES)
+            .enumerate()
+            .map(|(i, c)| {
+                Ok(pb::ModelChunk {
+                    data: c.to_vec(),
+                    offset: (i * CHUNK_BYTES) as u64,
+                    total_bytes: total,
+                })
+            })
+            .collect()
+    };
+    Ok(Response::new(Box::pin(tokio_stream::iter(chunks))))
+}
+
 /// All five services over one [`Api`].
 #[derive(Clone)]
 pub struct Grpc {
@@ -95,6 +122,33 @@ impl TaskService for Grpc {
         });
         Ok(Response::new(Box::pin(stream)))
     }
+
+    async fn list_episodes(&self, req: Request<pb::ListEpisodesRequest>) -> Reply<pb::ListEpisodesResponse> {
+        let r = req.get_ref();
+        let q = t::ListEpisodes {
+            task_id: r.task_id.clone(),
+            page_size: r.page_size,
+            page_token: r.page_token.clone(),
+        };
+        ok(self.api.list_episodes(&q).await.map(|p| pb::ListEpisodesResponse {
+            episodes: p.episodes.iter().map(convert::episode_record).collect(),
+            next_page_token: p.next_page_token,
+        }))
+    }
+
+    async fn get_episode(&self, req: Request<pb::GetEpisodeRequest>) -> Reply<pb::Episode> {
+        ok(self
+            .api
+            .get_episode(&req.get_ref().id)
+            .await
+            .map(|e| convert::episode_record(&e)))
+    }
+
+    async fn list_workers(&self, _req: Request<pb::ListWorkersRequest>) -> Reply<pb::ListWorkersResponse> {
+        ok(self.api.list_workers().await.map(|l| pb::ListWorkersResponse {
+            workers: l.workers.iter().map(convert::worker_info).collect(),
+        }))
+    }
 }
 
 #[tonic::async_trait]
@@ -121,29 +175,7 @@ impl ModelService for Grpc {
     type DownloadModelStream = BoxStream<pb::ModelChunk>;
 
     async fn download_model(&self, req: Request<pb::GetModelRequest>) -> Reply<Self::DownloadModelStream> {
-        let r = req.get_ref();
-        let (_, bytes) = self.api.model_weights(&r.id, &r.object, &r.alias).await?;
-        let total = bytes.len() as u64;
-        let chunks: Vec<Result<pb::ModelChunk, Status>> = if bytes.is_empty() {
-            vec![Ok(pb::ModelChunk {
-                data: Vec::new(),
-                offset: 0,
-                total_bytes: 0,
-            })]
-        } else {
-            bytes
-                .chunks(CHUNK_BYTES)
-                .enumerate()
-                .map(|(i, c)| {
-                    Ok(pb::ModelChunk {
-                        data: c.to_vec(),
-                        offset: (i * CHUNK_BYTES) as u64,
-                        total_bytes: total,
-                    })
-                })
-                .collect()
-        };
-        Ok(Response::new(Box::pin(tokio_stream::iter(chunks))))
+        download(&self.api, req.get_ref()).await
     }
 
     async fn set_alias(&self, req: Request<pb::SetAliasRequest>) -> Reply<pb::ModelVersion> {
@@ -244,9 +276,15 @@ impl WorkerService for Grpc {
 
     async fn upload_episode(&self, req: Request<pb::UploadEpisodeRequest>) -> Reply<pb::UploadEpisodeResponse> {
         let r = req.get_ref();
+        let up = t::UploadEpisode {
+            episode_json: r.episode_json.clone(),
+            live: r.live,
+            cell_id: r.cell_id.clone(),
+            abort_reason: r.abort_reason.clone(),
+        };
         ok(self
             .api
-            .upload_episode(&r.lease_id, &r.episode_json, r.live)
+            .upload_episode(&r.lease_id, &up)
             .await
             .map(|e| pb::UploadEpisodeResponse { episode_id: e.id }))
     }
@@ -265,5 +303,31 @@ impl WorkerService for Grpc {
             .complete(&r.lease_id, &outcome)
             .await
             .map(|t| convert::task(&t)))
+    }
+
+    // The reads a task needs, with worker credentials.
+
+    async fn get_object(&self, req: Request<pb::GetObjectRequest>) -> Reply<pb::ObjectVersion> {
+        let r = req.get_ref();
+        ok(self
+            .api
+            .get_object(&r.name, r.version)
+            .await
+            .map(|o| convert::object_out(&o)))
+    }
+
+    async fn get_model(&self, req: Request<pb::GetModelRequest>) -> Reply<pb::ModelVersion> {
+        let r = req.get_ref();
+        ok(self
+            .api
+            .get_model(&r.id, &r.object, &r.alias)
+            .await
+            .map(|m| convert::model(&m)))
+    }
+
+    type DownloadModelStream = BoxStream<pb::ModelChunk>;
+
+    async fn download_model(&self, req: Request<pb::GetModelRequest>) -> Reply<Self::DownloadModelStream> {
+        download(&self.api, req.get_ref()).await
     }
 }

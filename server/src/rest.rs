@@ -121,6 +121,36 @@ async fn task_events(State(api): State<Api>, Path(id): Path<String>, Query(q): P
     api.task_events(&id, after).await.map(Json)
 }
 
+#[utoipa::path(get, path = "/api/v1/tasks/{id}/episodes", tag = "episodes",
+    params(("id" = String, Path, description = "Task id"),
+           ("page_size" = Option<u32>, Query, description = "1 to 1000; 50 when absent"),
+           ("page_token" = Option<String>, Query, description = "next_page_token of the previous page")),
+    responses((status = 200, description = "The task's episodes, oldest first, without trajectories and rounds", body = EpisodePage),
+              (status = "default", description = "Error", body = ErrorBody)))]
+async fn list_episodes(State(api): State<Api>, Path(id): Path<String>, Query(q): Params) -> Res<EpisodePage> {
+    let req = ListEpisodes {
+        task_id: id,
+        page_size: param_u32(&q, "page_size")?,
+        page_token: param_str(&q, "page_token").to_string(),
+    };
+    api.list_episodes(&req).await.map(Json)
+}
+
+#[utoipa::path(get, path = "/api/v1/episodes/{id}", tag = "episodes",
+    params(("id" = String, Path, description = "Episode id")),
+    responses((status = 200, description = "The episode with its rounds and trajectory", body = Episode),
+              (status = "default", description = "Error", body = ErrorBody)))]
+async fn get_episode(State(api): State<Api>, Path(id): Path<String>) -> Res<Episode> {
+    api.get_episode(&id).await.map(Json)
+}
+
+#[utoipa::path(get, path = "/api/v1/workers", tag = "workers",
+    responses((status = 200, description = "The workers the server has seen, by id", body = WorkerList),
+              (status = "default", description = "Error", body = ErrorBody)))]
+async fn list_workers(State(api): State<Api>) -> Res<WorkerList> {
+    api.list_workers().await.map(Json)
+}
+
 #[utoipa::path(get, path = "/api/v1/models", tag = "models",
     params(("object" = Option<String>, Query, description = "Only this object's models")),
     responses((status = 200, description = "Model versions, newest first", body = ModelList),
@@ -198,11 +228,12 @@ async fn not_found() -> ApiError {
 #[openapi(
     info(title = "switchpush REST API", description = "JSON mirror of the switchpush.v1 gRPC API"),
     paths(list_objects, register_object, get_object, submit_task, list_tasks, get_task, cancel_task, task_events,
-          list_models, get_model, model_weights, set_alias, plan, healthz),
+          list_episodes, get_episode, list_workers, list_models, get_model, model_weights, set_alias, plan, healthz),
     components(schemas(Vec2, Pose, Method, TaskKind, TaskState, RegisterObject, PushPoint, ObjectVersion, ObjectList,
                        TrainSpec, EvaluateSpec, LiveEpisodeSpec, SubmitTask, Task, TaskPage, EpochMetrics,
                        EpisodeResult, EventBody, TaskEvent, TaskEventList, ModelVersion, ModelList, SetAlias,
-                       PlanRequest, PlanResponse, ErrorBody, ErrorDetail)),
+                       PlanRequest, PlanResponse, TrajectoryPoint, Episode, EpisodePage, WorkerInfo, WorkerList,
+                       ErrorBody, ErrorDetail)),
     modifiers(&BearerAuth),
     security(("bearer" = []))
 )]
@@ -231,6 +262,9 @@ pub fn router(api: Api, auth: Auth) -> Router {
         .route("/api/v1/tasks/{id}", get(get_task))
         .route("/api/v1/tasks/{id}/cancel", post(cancel_task))
         .route("/api/v1/tasks/{id}/events", get(task_events))
+        .route("/api/v1/tasks/{id}/episodes", get(list_episodes))
+        .route("/api/v1/episodes/{id}", get(get_episode))
+        .route("/api/v1/workers", get(list_workers))
         .route("/api/v1/models", get(list_models))
         .route("/api/v1/models/{id}", get(get_model))
         .route("/api/v1/models/{id}/weights", get(model_weights))

@@ -233,6 +233,43 @@ fn decode_token(token: &str) -> Result<(i64, String)> {
     Ok((ms, id.to_string()))
 }
 
+const EPISODE_COLUMNS: &str = "id, task_id, object, object_version, live, cell_id, success, abort_reason, \
+                               metrics_json, trajectory_points, created_ms";
+
+/// An episode row; `with_trajectory`: the row also has `trajectory_json`.
+fn episode_from_row(r: &SqliteRow, with_trajectory: bool) -> Result<EpisodeRecord> {
+    Ok(EpisodeRecord {
+        id: r.try_get("id")?,
+        task_id: r.try_get("task_id")?,
+        object: r.try_get("object")?,
+        object_version: r.try_get::<i64, _>("object_version")? as u32,
+        live: r.try_get::<i64, _>("live")? != 0,
+        cell_id: r.try_get("cell_id")?,
+        success: r.try_get::<i64, _>("success")? != 0,
+        abort_reason: r.try_get("abort_reason")?,
+        metrics_json: r.try_get("metrics_json")?,
+        trajectory_json: if with_trajectory {
+            r.try_get("trajectory_json")?
+        } else {
+            String::new()
+        },
+        trajectory_points: r.try_get::<i64, _>("trajectory_points")?.max(0) as u32,
+        created_unix_ms: r.try_get("created_ms")?,
+    })
+}
+
+/// A listing's page size: 1..=1000, 50 when 0.
+fn page_size_or_default(page_size: u32) -> Result<u32> {
+    match page_size {
+        0 => Ok(50),
+        1..=1000 => Ok(page_size),
+        _ => Err(StoreError::Invalid {
+            field: "page_size",
+            message: format!("must be 1 to 1000 (or 0 for 50), got {page_size}"),
+        }),
+    }
+}
+
 type Tx<'a> = Transaction<'a, Sqlite>;
 
 impl Store {
@@ -555,16 +592,7 @@ impl Store {
         page_size: u32,
         page_token: &str,
     ) -> Result<TaskPage> {
-        let size = match page_size {
-            0 => 50,
-            1..=1000 => page_size,
-            _ => {
-                return Err(StoreError::Invalid {
-                    field: "page_size",
-                    message: format!("must be 1 to 1000 (or 0 for 50), got {page_size}"),
-                });
-            }
-        };
+        let size = page_size_or_default(page_size)?;
         let after = if page_token.is_empty() {
             None
         } else {
@@ -1316,17 +1344,20 @@ impl Store {
         let id = new_id();
         let now = now_ms();
         sqlx::query(
-            "INSERT INTO episodes (id, task_id, object, object_version, live, success, metrics_json, \
-             trajectory_json, created_ms) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "INSERT INTO episodes (id, task_id, object, object_version, live, cell_id, success, abort_reason, \
+             metrics_json, trajectory_json, trajectory_points, created_ms) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(&id)
         .bind(&new.task_id)
         .bind(&object)
         .bind(object_version as i64)
         .bind(new.live as i64)
+        .bind(&new.cell_id)
         .bind(new.success as i64)
+        .bind(&new.abort_reason)
         .bind(&new.metrics_json)
         .bind(&new.trajectory_json)
+        .bind(new.trajectory_points as i64)
         .bind(now)
         .execute(&mut *tx)
         .await?;
@@ -1337,34 +1368,122 @@ impl Store {
             object,
             object_version,
             live: new.live,
+            cell_id: new.cell_id.clone(),
             success: new.success,
+            abort_reason: new.abort_reason.clone(),
             metrics_json: new.metrics_json.clone(),
             trajectory_json: new.trajectory_json.clone(),
+            trajectory_points: new.trajectory_points,
             created_unix_ms: now,
         })
     }
 
-    /// A task's episodes, oldest first.
+    /// A task's episodes, oldest first, with their trajectories.
     pub async fn episodes(&self, task_id: &str) -> Result<Vec<EpisodeRecord>> {
-        let rows = sqlx::query(
-            "SELECT id, task_id, object, object_version, live, success, metrics_json, trajectory_json, created_ms \
-             FROM episodes WHERE task_id = ? ORDER BY created_ms, id",
-        )
+        let rows = sqlx::query(&format!(
+            "SELECT {EPISODE_COLUMNS}, trajectory_json FROM episodes WHERE task_id = ? ORDER BY created_ms, id"
+        ))
         .bind(task_id)
         .fetch_all(&self.pool)
         .await?;
+        rows.iter().map(|r| episode_from_row(r, true)).collect()
+    }
+
+    /// One episode with its trajectory.
+    pub async fn episode(&self, id: &str) -> Result<EpisodeRecord> {
+        let row = sqlx::query(&format!(
+            "SELECT {EPISODE_COLUMNS}, trajectory_json FROM episodes WHERE id = ?"
+        ))
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?;
+        match row {
+            Some(r) => episode_from_row(&r, true),
+            None => Err(StoreError::NotFound {
+                field: "id",
+                what: format!("episode {id:?}"),
+            }),
+        }
+    }
+
+    /// One page of a task's episodes, oldest first, without their
+    /// trajectories (`trajectory_json` empty); `page_size` 1..=1000 (50
+    /// when 0), continuing after `page_token`. Returns the page and the next
+    /// page's token (empty on the last page). An unknown task is not found.
+    pub async fn list_episodes(
+        &self,
+        task_id: &str,
+        page_size: u32,
+        page_token: &str,
+    ) -> Result<(Vec<EpisodeRecord>, String)> {
+        let size = page_size_or_default(page_size)?;
+        let after = if page_token.is_empty() {
+            None
+        } else {
+            Some(decode_token(page_token)?)
+        };
+        let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM tasks WHERE id = ?")
+            .bind(task_id)
+            .fetch_optional(&self.pool)
+            .await?;
+        if exists.is_none() {
+            return Err(StoreError::NotFound {
+                field: "task_id",
+                what: format!("task {task_id:?}"),
+            });
+        }
+        let mut sql = format!("SELECT {EPISODE_COLUMNS} FROM episodes WHERE task_id = ?");
+        if after.is_some() {
+            sql.push_str(" AND (created_ms > ? OR (created_ms = ? AND id > ?))");
+        }
+        sql.push_str(" ORDER BY created_ms, id LIMIT ?");
+        let mut q = sqlx::query(&sql).bind(task_id);
+        if let Some((ms, id)) = &after {
+            q = q.bind(*ms).bind(*ms).bind(id.clone());
+        }
+        let rows = q.bind(size as i64 + 1).fetch_all(&self.pool).await?;
+        let mut episodes = rows
+            .iter()
+            .map(|r| episode_from_row(r, false))
+            .collect::<Result<Vec<_>>>()?;
+        let next = if episodes.len() > size as usize {
+            episodes.truncate(size as usize);
+            episodes
+                .last()
+                .map(|e| encode_token(e.created_unix_ms, &e.id))
+                .unwrap_or_default()
+        } else {
+            String::new()
+        };
+        Ok((episodes, next))
+    }
+
+    /// Every known worker by id, with the tasks it holds a lease on now.
+    pub async fn list_workers(&self) -> Result<Vec<WorkerInfo>> {
+        let rows = sqlx::query("SELECT id, first_seen_ms, last_seen_ms FROM workers ORDER BY id")
+            .fetch_all(&self.pool)
+            .await?;
+        let active = sqlx::query(
+            "SELECT worker_id, id FROM tasks WHERE state IN ('leased', 'running') AND worker_id IS NOT NULL \
+             ORDER BY created_ms, id",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        let mut by_worker: std::collections::HashMap<String, Vec<String>> = Default::default();
+        for r in &active {
+            by_worker
+                .entry(r.try_get("worker_id")?)
+                .or_default()
+                .push(r.try_get("id")?);
+        }
         rows.iter()
             .map(|r| {
-                Ok(EpisodeRecord {
-                    id: r.try_get("id")?,
-                    task_id: r.try_get("task_id")?,
-                    object: r.try_get("object")?,
-                    object_version: r.try_get::<i64, _>("object_version")? as u32,
-                    live: r.try_get::<i64, _>("live")? != 0,
-                    success: r.try_get::<i64, _>("success")? != 0,
-                    metrics_json: r.try_get("metrics_json")?,
-                    trajectory_json: r.try_get("trajectory_json")?,
-                    created_unix_ms: r.try_get("created_ms")?,
+                let id: String = r.try_get("id")?;
+                Ok(WorkerInfo {
+                    active_tasks: by_worker.remove(&id).unwrap_or_default(),
+                    id,
+                    first_seen_unix_ms: r.try_get("first_seen_ms")?,
+                    last_seen_unix_ms: r.try_get("last_seen_ms")?,
                 })
             })
             .collect()

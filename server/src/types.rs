@@ -490,17 +490,44 @@ pub struct NewModelVersion {
     pub task_id: Option<String>,
 }
 
+/// `UploadEpisodeRequest` without its lease.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct UploadEpisode {
+    pub episode_json: String,
+    pub live: bool,
+    pub cell_id: String,
+    pub abort_reason: String,
+}
+
+/// `ListEpisodesRequest` (REST: the task id is in the path, the rest in
+/// the query string).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(default)]
+pub struct ListEpisodes {
+    pub task_id: String,
+    pub page_size: u32,
+    pub page_token: String,
+}
+
 /// An episode to store.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct NewEpisode {
     pub task_id: String,
     pub live: bool,
+    /// The cell of a live episode (empty for a simulated one).
+    pub cell_id: String,
     pub success: bool,
+    /// Why a live episode was aborted (empty when it was not).
+    pub abort_reason: String,
     pub metrics_json: String,
+    /// `{"trajectory": [...], "rounds": [...]}`.
     pub trajectory_json: String,
+    /// Points in the trajectory.
+    pub trajectory_points: u32,
 }
 
-/// A stored episode.
+/// A stored episode. `trajectory_json` is empty when it was listed (not
+/// read on its own).
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeRecord {
     pub id: String,
@@ -508,8 +535,71 @@ pub struct EpisodeRecord {
     pub object: String,
     pub object_version: u32,
     pub live: bool,
+    pub cell_id: String,
     pub success: bool,
+    pub abort_reason: String,
     pub metrics_json: String,
     pub trajectory_json: String,
+    pub trajectory_points: u32,
     pub created_unix_ms: i64,
+}
+
+/// `TrajectoryPoint`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+pub struct TrajectoryPoint {
+    /// Time since the episode's start (s).
+    pub t: f64,
+    /// The pose of {B} in {W}.
+    pub pose: Pose,
+    /// The pusher disk's centre in {W}.
+    pub pusher: Vec2,
+    /// The round (0-based).
+    pub round: u32,
+}
+
+/// `Episode`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Episode {
+    pub id: String,
+    pub task_id: String,
+    pub object: String,
+    pub object_version: u32,
+    pub live: bool,
+    /// The cell that ran a live episode; empty for a simulated one.
+    pub cell_id: String,
+    pub success: bool,
+    /// Why a live episode was aborted; empty when it was not.
+    pub abort_reason: String,
+    /// The outcome and metrics as a JSON object.
+    pub metrics_json: String,
+    /// The rounds as a JSON array (empty in a listing).
+    pub rounds_json: String,
+    pub trajectory_points: u32,
+    /// The trajectory (empty in a listing).
+    pub trajectory: Vec<TrajectoryPoint>,
+    pub created_unix_ms: i64,
+}
+
+/// `ListEpisodesResponse`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct EpisodePage {
+    pub episodes: Vec<Episode>,
+    pub next_page_token: String,
+}
+
+/// `WorkerInfo`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct WorkerInfo {
+    pub id: String,
+    pub first_seen_unix_ms: i64,
+    /// The last lease or heartbeat.
+    pub last_seen_unix_ms: i64,
+    /// Tasks it holds a lease on now (leased or running).
+    pub active_tasks: Vec<String>,
+}
+
+/// `ListWorkersResponse`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct WorkerList {
+    pub workers: Vec<WorkerInfo>,
 }

@@ -425,7 +425,7 @@ async fn fake_worker_trains_and_watch_streams_to_the_end() {
         c.worker.upload_episode(pb::UploadEpisodeRequest {
             lease_id: lease.lease_id.clone(),
             episode_json: episode.to_string(),
-            live: false,
+            ..Default::default()
         }),
     )
     .await

@@ -353,6 +353,9 @@ async fn openapi_document_lists_the_paths() {
         "/api/v1/tasks/{id}",
         "/api/v1/tasks/{id}/cancel",
         "/api/v1/tasks/{id}/events",
+        "/api/v1/tasks/{id}/episodes",
+        "/api/v1/episodes/{id}",
+        "/api/v1/workers",
         "/api/v1/models",
         "/api/v1/models/{id}",
         "/api/v1/models/{id}/weights",
@@ -367,5 +370,8 @@ async fn openapi_document_lists_the_paths() {
     let schemas = doc["components"]["schemas"].as_object().unwrap();
     assert!(schemas.contains_key("Task"));
     assert!(schemas.contains_key("ErrorBody"));
+    for schema in ["Episode", "EpisodePage", "TrajectoryPoint", "WorkerList"] {
+        assert!(schemas.contains_key(schema), "{schema} missing");
+    }
     s.stop().await;
 }

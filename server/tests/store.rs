@@ -454,10 +454,10 @@ async fn foreign_keys_are_enforced() {
         "episode",
         store.insert_episode(&NewEpisode {
             task_id: "missing".into(),
-            live: false,
             success: true,
             metrics_json: "{}".into(),
             trajectory_json: "{}".into(),
+            ..Default::default()
         }),
     )
     .await;

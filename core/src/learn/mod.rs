@@ -70,6 +70,10 @@
 //! epochs on all four objects and three seeds; SGD at 1e-2 with 64-64 in 31
 //! (T, seed 1). [`NetConfig::hidden`] and [`OptimConfig`] select these.
 //!
+//! [`train_loop`] runs the whole of it (the epoch loop with the stopping
+//! rule, the final evaluation, the model file) for `switchpush train` and
+//! the worker, with [`LoopHooks`] for per-epoch work and cancellation.
+//!
 //! Everything is deterministic for a seed; [`Trainer::save_checkpoint`] and
 //! [`Trainer::resume`] continue a run bit for bit (weights, optimizer state,
 //! replay buffer, RNG, counters, metrics).
@@ -80,6 +84,7 @@ mod net;
 mod replay;
 pub mod reward;
 mod train;
+mod train_loop;
 
 pub use config::{NetConfig, OptimConfig, OptimizerKind, Targets, TrainConfig};
 pub use model::{MODEL_FORMAT, MODEL_VERSION, ModelFile, NetworkMeta, ObjectMeta, PushPointMeta, QPolicy};
@@ -89,6 +94,7 @@ pub use train::{
     CHECKPOINT_FORMAT, CHECKPOINT_VERSION, EpochMetrics, EvalRecord, PolicyEval, Progress, Trainer, TrainingMetrics,
     q_targets,
 };
+pub use train_loop::{LoopEnd, LoopHooks, LoopOutcome, LoopPlan, train_loop};
 
 use thiserror::Error;
 

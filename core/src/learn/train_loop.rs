@@ -1,0 +1,216 @@
+//! The training run around [`Trainer`]: the epoch loop with its stopping
+//! rule, then the final evaluation and the model file. `switchpush train`
+//! and the service's worker both run it, each with its own [`LoopHooks`]
+//! (a progress bar and a log file; checkpoint uploads and a cancel flag).
+
+use super::{EpochMetrics, EvalRecord, LearnError, ModelFile, Trainer};
+
+/// How long to train and how to evaluate at the end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LoopPlan {
+    /// `Some(n)`: train until `n` epochs in total (a resumed run's earlier
+    /// epochs count) without the held-out checks; `None`: until the
+    /// targets are met, within the cap.
+    pub epochs: Option<usize>,
+    /// The cap when training to the targets; `None`: the trainer's
+    /// `targets.max_epochs`. Ignored with `epochs`.
+    pub max_epochs: Option<usize>,
+    /// Episodes of the final evaluation (0: none).
+    pub eval_episodes: usize,
+    /// Seed of the final evaluation's starts.
+    pub eval_seed: u64,
+}
+
+impl LoopPlan {
+    /// The last epoch the loop may run to.
+    pub fn cap(&self, trainer: &Trainer) -> usize {
+        self.epochs
+            .unwrap_or_else(|| self.max_epochs.unwrap_or(trainer.config().targets.max_epochs))
+    }
+}
+
+/// What the caller does around the loop. Errors of the hooks stop the run
+/// and are returned as they are.
+pub trait LoopHooks {
+    type Error: From<LearnError>;
+
+    /// After every epoch, with the trainer at the epoch's end (ready to
+    /// checkpoint) and the epoch's metrics.
+    fn epoch_done(&mut self, trainer: &Trainer, metrics: &EpochMetrics) -> Result<(), Self::Error>;
+
+    /// Asked before every epoch and before the final evaluation; `true`
+    /// ends the run as [`LoopEnd::Cancelled`].
+    fn cancelled(&mut self) -> bool {
+        false
+    }
+
+    /// After the last epoch, before the final evaluation.
+    fn epochs_finished(&mut self, _trainer: &Trainer) -> Result<(), Self::Error> {
+        Ok(())
+    }
+}
+
+/// A finished run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopOutcome {
+    /// The final evaluation (`None` with `eval_episodes` 0).
+    pub final_eval: Option<EvalRecord>,
+    /// The model file of the trained network, with the final evaluation.
+    pub model: ModelFile,
+    /// Trained to the targets (no fixed epoch count) and they were met.
+    pub targets_met: bool,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LoopEnd {
+    Finished(Box<LoopOutcome>),
+    /// [`LoopHooks::cancelled`] said so.
+    Cancelled,
+}
+
+/// Trains while `trainer.epoch() < cap` and, without a fixed epoch count,
+/// the targets are unmet (checking them after every epoch); then runs the
+/// final evaluation and builds the model file.
+pub fn train_loop<H: LoopHooks>(trainer: &mut Trainer, plan: &LoopPlan, hooks: &mut H) -> Result<LoopEnd, H::Error> {
+    let fixed = plan.epochs.is_some();
+    let cap = plan.cap(trainer);
+    while trainer.epoch() < cap && (fixed || !trainer.targets_met()) {
+        if hooks.cancelled() {
+            return Ok(LoopEnd::Cancelled);
+        }
+        let m = trainer.train_epoch(!fixed)?;
+        hooks.epoch_done(trainer, &m)?;
+    }
+    if hooks.cancelled() {
+        return Ok(LoopEnd::Cancelled);
+    }
+    hooks.epochs_finished(trainer)?;
+    let final_eval = if plan.eval_episodes > 0 {
+        Some(trainer.final_evaluation(plan.eval_episodes, plan.eval_seed)?)
+    } else {
+        None
+    };
+    let model = trainer.model_file(final_eval)?;
+    Ok(LoopEnd::Finished(Box::new(LoopOutcome {
+        final_eval,
+        model,
+        targets_met: !fixed && trainer.targets_met(),
+    })))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Object;
+    use crate::executor::ExecConfig;
+    use crate::learn::{OptimizerKind, TrainConfig};
+
+    fn small() -> Trainer {
+        let mut c = TrainConfig {
+            episodes_per_epoch: 1,
+            warmup: 8,
+            batch_size: 8,
+            ..TrainConfig::default()
+        };
+        c.optimizer.kind = OptimizerKind::Adam;
+        c.optimizer.learning_rate = 1e-3;
+        c.net.hidden = vec![8, 8];
+        Trainer::new(Object::builtin("T").unwrap(), ExecConfig::default(), c, 5).unwrap()
+    }
+
+    #[derive(Default)]
+    struct Record {
+        epochs: Vec<usize>,
+        cancel_after: Option<usize>,
+        finished: usize,
+    }
+
+    impl LoopHooks for Record {
+        type Error = LearnError;
+        fn epoch_done(&mut self, trainer: &Trainer, m: &EpochMetrics) -> Result<(), LearnError> {
+            assert_eq!(trainer.epoch(), m.epoch);
+            self.epochs.push(m.epoch);
+            Ok(())
+        }
+        fn cancelled(&mut self) -> bool {
+            self.cancel_after.is_some_and(|n| self.epochs.len() >= n)
+        }
+        fn epochs_finished(&mut self, _: &Trainer) -> Result<(), LearnError> {
+            self.finished += 1;
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn fixed_epochs_match_the_hand_written_loop_and_evaluate_once() {
+        let plan = LoopPlan {
+            epochs: Some(2),
+            max_epochs: None,
+            eval_episodes: 2,
+            eval_seed: 7,
+        };
+        let mut a = small();
+        let mut hooks = Record::default();
+        let LoopEnd::Finished(out) = train_loop(&mut a, &plan, &mut hooks).unwrap() else {
+            panic!("not cancelled")
+        };
+        assert_eq!(hooks.epochs, [1, 2]);
+        assert_eq!(hooks.finished, 1);
+        assert!(!out.targets_met);
+        // The same run by hand: the same weights and the same evaluation.
+        let mut b = small();
+        for _ in 0..2 {
+            b.train_epoch(false).unwrap();
+        }
+        let eval = b.final_evaluation(2, 7).unwrap();
+        assert_eq!(out.final_eval, Some(eval));
+        let (fa, fb) = (out.model, b.model_file(Some(eval)).unwrap());
+        assert_eq!(fa.weights_sha256, fb.weights_sha256);
+        assert_eq!(fa.metrics.final_eval, Some(eval));
+        assert_eq!(fa.metrics.epochs, 2);
+    }
+
+    #[test]
+    fn cancel_stops_before_the_next_epoch_and_skips_the_evaluation() {
+        let plan = LoopPlan {
+            epochs: Some(5),
+            max_epochs: None,
+            eval_episodes: 2,
+            eval_seed: 7,
+        };
+        let mut t = small();
+        let mut hooks = Record {
+            cancel_after: Some(1),
+            ..Record::default()
+        };
+        assert_eq!(train_loop(&mut t, &plan, &mut hooks).unwrap(), LoopEnd::Cancelled);
+        assert_eq!(hooks.epochs, [1]);
+        assert_eq!(hooks.finished, 0);
+        assert_eq!(t.epoch(), 1);
+    }
+
+    #[test]
+    fn the_cap_stops_a_run_to_the_targets() {
+        let plan = LoopPlan {
+            epochs: None,
+            max_epochs: Some(1),
+            eval_episodes: 0,
+            eval_seed: 7,
+        };
+        let mut t = small();
+        assert_eq!(plan.cap(&t), 1);
+        let mut hooks = Record::default();
+        let LoopEnd::Finished(out) = train_loop(&mut t, &plan, &mut hooks).unwrap() else {
+            panic!("not cancelled")
+        };
+        assert_eq!(hooks.epochs, [1]);
+        assert_eq!(out.final_eval, None);
+        assert!(!out.targets_met);
+        let default_cap = LoopPlan {
+            max_epochs: None,
+            ..plan
+        };
+        assert_eq!(default_cap.cap(&t), t.config().targets.max_epochs);
+    }
+}
