@@ -1,16 +1,18 @@
-//! Compiles `switchpush/v1/*.proto` with protox (pure Rust, no system
+//! Compiles `switchpush/v1/*.proto` and the cell protocol
+//! `switchpush/cell/v1/cell.proto` with protox (pure Rust, no system
 //! protoc) and generates prost messages and tonic clients and servers. The
 //! encoded file descriptor set is written out for gRPC reflection.
 
 use std::path::PathBuf;
 
-const PROTOS: [&str; 6] = [
+const PROTOS: [&str; 7] = [
     "switchpush/v1/common.proto",
     "switchpush/v1/objects.proto",
     "switchpush/v1/tasks.proto",
     "switchpush/v1/models.proto",
     "switchpush/v1/plan.proto",
     "switchpush/v1/worker.proto",
+    "switchpush/cell/v1/cell.proto",
 ];
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

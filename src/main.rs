@@ -26,15 +26,21 @@ enum Command {
     /// Train a push-point selection policy (DQN) in simulation.
     Train(cmd::train::TrainArgs),
     /// Run the service: gRPC and REST servers with an embedded worker.
+    Serve(cmd::serve::ServeArgs),
     /// Load-test the service on loopback: concurrent Plan calls, then a burst of tasks.
     Loadtest(cmd::loadtest::LoadtestArgs),
-    Serve(cmd::serve::ServeArgs),
     /// Lease tasks from a server and run them.
     Worker(cmd::worker::WorkerArgs),
     /// Submit, list, watch and cancel tasks on a server.
     Tasks(cmd::client::TasksArgs),
     /// List, show, download and alias model versions on a server.
     Models(cmd::client::ModelsArgs),
+    /// Run one live episode on a lab cell over zenoh, without the server.
+    Live(cmd::live::LiveArgs),
+    /// Transfer test and latency figures: live episodes on several simulated cells at once.
+    LiveEval(cmd::live_eval::LiveEvalArgs),
+    /// Run a simulated lab cell on zenoh (rapier3d physics) until Ctrl-C.
+    CellSim(cmd::cell_sim::CellSimArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -66,6 +72,9 @@ fn main() -> std::process::ExitCode {
         Command::Worker(a) => cmd::worker::run(a),
         Command::Tasks(a) => cmd::client::tasks(a),
         Command::Models(a) => cmd::client::models(a),
+        Command::Live(a) => cmd::live::run(a),
+        Command::LiveEval(a) => cmd::live_eval::run(a),
+        Command::CellSim(a) => cmd::cell_sim::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -13,6 +13,15 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+/// The paper's three canonical cases (Sec. 4.4), each to (0, 0, 0):
+/// position (0.1, 0.1, 0), angle (0, 0, −π/2) and combined
+/// (−0.1, 0.1, −3π/4), as (name, start pose).
+pub const CANONICAL_CASES: [(&str, [f64; 3]); 3] = [
+    ("position", [0.1, 0.1, 0.0]),
+    ("angle", [0.0, 0.0, -std::f64::consts::FRAC_PI_2]),
+    ("combined", [-0.1, 0.1, -3.0 * std::f64::consts::FRAC_PI_4]),
+];
+
 /// What to evaluate over.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EvalConfig {

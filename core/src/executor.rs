@@ -17,6 +17,7 @@ use crate::geometry::{Pose, wrap_angle};
 use crate::mcr::{Mcr, McrParams};
 use crate::mpc::{MpcConfig, MpcController};
 use crate::object::{Object, PushPoint};
+use crate::plant::{Approach, Plant, PlantError};
 use crate::relocation::{self, RelocationMode};
 use crate::sim::{SimConfig, Simulator};
 use nalgebra::{Point2, Vector2};
@@ -68,6 +69,8 @@ pub enum RoundEnd {
     Unreachable,
     /// The SP-PP primitive was executed.
     PrimitiveDone,
+    /// The plant aborted the episode (a live cell went stale, a cancel).
+    Aborted,
 }
 
 impl RoundEnd {
@@ -82,6 +85,7 @@ impl RoundEnd {
             RoundEnd::OutOfWorkspace => "out_of_workspace",
             RoundEnd::Unreachable => "unreachable",
             RoundEnd::PrimitiveDone => "primitive_done",
+            RoundEnd::Aborted => "aborted",
         }
     }
 }
@@ -93,6 +97,8 @@ pub enum EpisodeEnd {
     Success,
     OutOfWorkspace,
     DecisionLimit,
+    /// The plant stopped the episode; [`Episode::abort_reason`] says why.
+    Aborted,
 }
 
 /// Executor settings. Defaults follow the paper where it gives a value.
@@ -232,6 +238,25 @@ pub struct Round {
     pub relocation_path: Vec<[f64; 2]>,
 }
 
+impl Round {
+    /// A round that ended before any push (no path to the point, or the
+    /// plant aborted during relocation).
+    fn unplayed(point: u32, end: RoundEnd, measured: Pose, relocation_path: Vec<[f64; 2]>) -> Round {
+        let m = measured.as_array();
+        Round {
+            point,
+            steps: 0,
+            end,
+            relocation_distance: 0.0,
+            push_distance: 0.0,
+            start: m,
+            finish: m,
+            mcr: None,
+            relocation_path,
+        }
+    }
+}
+
 /// The outcome and metrics of one episode.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Episode {
@@ -256,6 +281,9 @@ pub struct Episode {
     pub goal: [f64; 3],
     pub rounds: Vec<Round>,
     pub trajectory: Vec<TrajectoryPoint>,
+    /// Why the plant aborted the episode, when it did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub abort_reason: Option<String>,
 }
 
 /// Median and maximum of the MPC solve times.
@@ -371,12 +399,14 @@ pub struct Executor {
     length: f64,
 }
 
-/// An episode in progress: the simulator and everything recorded so far.
-/// Made by [`Executor::start`], advanced one round (one MDP step of the
-/// paper's Sec. 3.3) at a time by [`Executor::step`], and closed into an
-/// [`Episode`] by [`Executor::finish`].
-pub struct EpisodeRun {
-    sim: Simulator,
+/// An episode in progress: the plant (by default the simulator) and
+/// everything recorded so far. Made by [`Executor::start`] (or
+/// [`Executor::start_with`] for another plant), advanced one round (one MDP
+/// step of the paper's Sec. 3.3) at a time by [`Executor::step`], and closed
+/// into an [`Episode`] by [`Executor::finish`].
+pub struct EpisodeRun<P: Plant = Simulator> {
+    plant: P,
+    abort_reason: Option<String>,
     goal: Pose,
     measured: Pose,
     rounds: Vec<Round>,
@@ -394,20 +424,20 @@ pub struct EpisodeRun {
     angle_path: f64,
 }
 
-impl EpisodeRun {
+impl<P: Plant> EpisodeRun<P> {
     /// Accumulates the path metrics and, when recording, the trajectory.
     fn record(&mut self, round: usize) {
-        let pose = self.sim.pose();
+        let pose = self.plant.truth();
         if let Some(last) = self.last_pose {
             self.path_length += ((pose.x - last.x).powi(2) + (pose.y - last.y).powi(2)).sqrt();
             self.angle_path += wrap_angle(pose.theta - last.theta).abs();
         }
         self.last_pose = Some(pose);
         if self.record {
-            let p = self.sim.pusher();
+            let p = self.plant.pusher();
             self.trajectory.push(TrajectoryPoint {
                 t: self.sim_time,
-                pose: self.sim.pose().as_array(),
+                pose: pose.as_array(),
                 pusher: [p.x, p.y],
                 round,
             });
@@ -432,9 +462,14 @@ impl EpisodeRun {
         &self.rounds
     }
 
-    /// The simulator (true state), for inspection.
-    pub fn sim(&self) -> &Simulator {
-        &self.sim
+    /// The plant, for inspection.
+    pub fn plant(&self) -> &P {
+        &self.plant
+    }
+
+    /// Records that the plant aborted the episode.
+    fn abort(&mut self, reason: String) {
+        self.abort_reason = Some(reason);
     }
 
     /// What a selector sees for the next decision.
@@ -446,8 +481,15 @@ impl EpisodeRun {
             goal: self.goal,
             decision: self.rounds.len(),
             previous,
-            pusher: previous.map(|_| self.sim.pusher()),
+            pusher: previous.map(|_| self.plant.pusher()),
         }
+    }
+}
+
+impl EpisodeRun<Simulator> {
+    /// The simulator (true state), for inspection.
+    pub fn sim(&self) -> &Simulator {
+        &self.plant
     }
 }
 
@@ -524,9 +566,9 @@ impl Executor {
         };
         let mut sim = Simulator::new(&self.object, nominal, 0)?;
         sim.reset_at_push_point(&self.object, pose, id)?;
-        let mut run = self.start_in(sim, goal, false);
+        let mut run = self.start_with(sim, goal, false)?;
         self.push_from(&mut run, goal, id, 0)?;
-        Ok(run.sim.pose())
+        Ok(run.plant.pose())
     }
 
     /// Starts a simulated episode from `start` to `goal`, with per-episode
@@ -535,15 +577,20 @@ impl Executor {
     pub fn start(&self, start: Pose, goal: Pose, seed: u64, record: bool) -> Result<EpisodeRun, ExecError> {
         let mut sim = Simulator::new(&self.object, self.config.sim, seed)?;
         sim.reset(start, Point2::new(1e3, 1e3))?;
-        Ok(self.start_in(sim, goal, record))
+        self.start_with(sim, goal, record)
     }
 
-    /// Starts an episode in a prepared simulator (object placed, pusher
-    /// anywhere clear of it).
-    pub fn start_in(&self, mut sim: Simulator, goal: Pose, record: bool) -> EpisodeRun {
-        let measured = sim.measured_pose();
+    /// Starts an episode in a prepared plant (object placed, pusher
+    /// anywhere clear of it): a simulator, or a live cell.
+    pub fn start_with<P: Plant>(&self, mut plant: P, goal: Pose, record: bool) -> Result<EpisodeRun<P>, ExecError> {
+        let (measured, abort_reason) = match plant.measure() {
+            Ok(m) => (m, None),
+            Err(PlantError::Aborted(reason)) => (plant.truth(), Some(reason)),
+            Err(PlantError::Sim(e)) => return Err(e.into()),
+        };
         let mut run = EpisodeRun {
-            sim,
+            plant,
+            abort_reason,
             goal,
             measured,
             rounds: Vec::new(),
@@ -560,15 +607,17 @@ impl Executor {
             angle_path: 0.0,
         };
         run.end = self.check_end(&run);
-        run
+        Ok(run)
     }
 
     /// Whether the episode is over: at the goal, out of the workspace, or
     /// out of decisions.
-    fn check_end(&self, run: &EpisodeRun) -> Option<EpisodeEnd> {
-        if self.at_goal(&run.measured, &run.goal) {
+    fn check_end<P: Plant>(&self, run: &EpisodeRun<P>) -> Option<EpisodeEnd> {
+        if run.abort_reason.is_some() {
+            Some(EpisodeEnd::Aborted)
+        } else if self.at_goal(&run.measured, &run.goal) {
             Some(EpisodeEnd::Success)
-        } else if run.sim.out_of_workspace() {
+        } else if run.plant.out_of_workspace() {
             Some(EpisodeEnd::OutOfWorkspace)
         } else if run.rounds.len() >= self.config.max_decisions {
             Some(EpisodeEnd::DecisionLimit)
@@ -579,7 +628,7 @@ impl Executor {
 
     /// Plays one round from push point `id` (one MDP step). Fails if the
     /// episode is already over or the point does not exist.
-    pub fn step<'r>(&self, run: &'r mut EpisodeRun, id: u32) -> Result<&'r Round, ExecError> {
+    pub fn step<'r, P: Plant>(&self, run: &'r mut EpisodeRun<P>, id: u32) -> Result<&'r Round, ExecError> {
         if let Some(end) = run.end {
             return Err(ExecError::Selector(format!("the episode is over ({end:?})")));
         }
@@ -595,12 +644,18 @@ impl Executor {
     }
 
     /// Closes a run into its episode and metrics.
-    pub fn finish(&self, run: EpisodeRun) -> Episode {
+    pub fn finish<P: Plant>(&self, run: EpisodeRun<P>) -> Episode {
+        self.finish_into(run).0
+    }
+
+    /// Closes a run into its episode, and gives the plant back (a live
+    /// cell to release).
+    pub fn finish_into<P: Plant>(&self, run: EpisodeRun<P>) -> (Episode, P) {
         let end = run.end.unwrap_or(EpisodeEnd::DecisionLimit);
         let rounds = run.rounds;
         let switches = rounds.windows(2).filter(|w| w[0].point != w[1].point).count();
         let mut times = run.solve_times;
-        Episode {
+        let episode = Episode {
             success: end == EpisodeEnd::Success,
             end,
             decisions: rounds.len(),
@@ -612,11 +667,13 @@ impl Executor {
             sim_time_s: run.sim_time,
             wall_time_s: run.wall.elapsed().as_secs_f64(),
             mpc_solve_us: SolveStats::from(&mut times),
-            final_pose: run.sim.pose().as_array(),
+            final_pose: run.plant.truth().as_array(),
             goal: run.goal.as_array(),
             rounds,
             trajectory: run.trajectory,
-        }
+            abort_reason: run.abort_reason,
+        };
+        (episode, run.plant)
     }
 
     /// Runs one simulated episode from `start` to `goal` with `selector`
@@ -633,7 +690,11 @@ impl Executor {
     }
 
     /// Plays rounds chosen by `selector` until the episode ends.
-    pub fn run_to_end(&self, mut run: EpisodeRun, selector: &mut dyn Selector) -> Result<Episode, ExecError> {
+    pub fn run_to_end<P: Plant>(
+        &self,
+        mut run: EpisodeRun<P>,
+        selector: &mut dyn Selector,
+    ) -> Result<Episode, ExecError> {
         while run.end.is_none() {
             let state = run.decision_state(&self.object);
             let id = selector.select(&state, self)?;
@@ -643,9 +704,9 @@ impl Executor {
     }
 
     /// Relocates the pusher to point `id`, then pushes from it.
-    fn run_round(
+    fn run_round<P: Plant>(
         &self,
-        run: &mut EpisodeRun,
+        run: &mut EpisodeRun<P>,
         measured: Pose,
         goal: Pose,
         id: u32,
@@ -653,29 +714,17 @@ impl Executor {
         first: bool,
     ) -> Result<Round, ExecError> {
         let pp = *self.push_point(id)?;
-        let pose = run.sim.pose();
-        let r = run.sim.pusher_radius();
+        let r = run.plant.pusher_radius();
         // Relocation is planned on the measured pose but executed on the
         // true one: the disk is placed where the cell would put it.
         let target_body = pp.pusher_centre(r);
-        let from_body = measured.to_body(run.sim.pusher());
+        let from_body = measured.to_body(run.plant.pusher());
         let mut relocation_path = Vec::new();
         let mut relocation_distance = 0.0;
         if !first {
             let mode = self.config.relocation;
             let Some(path) = relocation::plan(self.object.polygon(), r, from_body, target_body, mode) else {
-                let m = measured.as_array();
-                return Ok(Round {
-                    point: id,
-                    steps: 0,
-                    end: RoundEnd::Unreachable,
-                    relocation_distance: 0.0,
-                    push_distance: 0.0,
-                    start: m,
-                    finish: m,
-                    mcr: None,
-                    relocation_path,
-                });
+                return Ok(Round::unplayed(id, RoundEnd::Unreachable, measured, relocation_path));
             };
             relocation_distance = path.distance;
             relocation_path = path
@@ -687,15 +736,34 @@ impl Executor {
                 })
                 .collect();
         }
-        // Place the pusher touching the point (on the true pose: a real
-        // cell moves until contact).
-        run.sim.place_pusher(pose.to_world(target_body))?;
+        // Bring the pusher to the point (the simulator places it touching
+        // on the true pose, as a real cell moves until contact).
+        let approach = Approach {
+            target_body,
+            outward_body: -pp.normal,
+            path_world: relocation_path.iter().map(|p| Point2::new(p[0], p[1])).collect(),
+            mode: self.config.relocation,
+        };
+        let start = measured;
+        if let Err(e) = run.plant.relocate(&approach) {
+            run.abort(aborted(e)?);
+            return Ok(Round::unplayed(id, RoundEnd::Aborted, measured, relocation_path));
+        }
         run.pusher_travel += relocation_distance;
         run.sim_time += relocation_distance / self.config.pusher_speed;
         run.record(index);
-        let start = measured;
         let (steps, end, push_distance, mcr) = self.push_from(run, goal, id, index)?;
-        let finish = run.sim.measured_pose();
+        let finish = if end == RoundEnd::Aborted {
+            run.measured
+        } else {
+            match run.plant.measure() {
+                Ok(m) => m,
+                Err(e) => {
+                    run.abort(aborted(e)?);
+                    run.measured
+                }
+            }
+        };
         Ok(Round {
             point: id,
             steps,
@@ -711,9 +779,9 @@ impl Executor {
 
     /// Pushes from point `id` (the pusher touching it) until the round ends.
     /// Returns (steps, end, push distance, MCR).
-    fn push_from(
+    fn push_from<P: Plant>(
         &self,
-        run: &mut EpisodeRun,
+        run: &mut EpisodeRun<P>,
         goal: Pose,
         id: u32,
         index: usize,
@@ -732,14 +800,21 @@ impl Executor {
     /// point to the CoM by the ∞-norm of the position error; #5 and #6 push
     /// perpendicular to it (the side that presses into the object) by
     /// 0.025 m. Open loop: one straight pusher move.
-    fn primitive(
+    fn primitive<P: Plant>(
         &self,
-        run: &mut EpisodeRun,
+        run: &mut EpisodeRun<P>,
         pp: &PushPoint,
         goal: Pose,
         index: usize,
     ) -> Result<(f64, RoundEnd), ExecError> {
-        let measured = run.sim.measured_pose();
+        let measured = match run.plant.measure() {
+            Ok(m) => m,
+            Err(e) => {
+                run.abort(aborted(e)?);
+                return Ok((0.0, RoundEnd::Aborted));
+            }
+        };
+        run.measured = measured;
         let to_com = self.object.com() - pp.position;
         let dir_body = to_com.try_normalize(1e-12).unwrap_or(pp.normal);
         let (dir_body, dist) = if pp.id <= 4 {
@@ -755,21 +830,24 @@ impl Executor {
         let n = ((dist / 0.01).ceil() as usize).max(1);
         for _ in 0..n {
             let seg = d_world / n as f64;
-            run.sim.step(seg, seg.norm() / self.config.pusher_speed)?;
+            if let Err(e) = run.plant.push(seg, self.config.pusher_speed) {
+                run.abort(aborted(e)?);
+                return Ok((dist, RoundEnd::Aborted));
+            }
             run.sim_time += seg.norm() / self.config.pusher_speed;
             run.pusher_travel += seg.norm();
             run.control_steps += 1;
             run.record(index);
-            if run.sim.out_of_workspace() {
+            if run.plant.out_of_workspace() {
                 return Ok((dist, RoundEnd::OutOfWorkspace));
             }
         }
         Ok((dist, RoundEnd::PrimitiveDone))
     }
 
-    fn mpc_round(
+    fn mpc_round<P: Plant>(
         &self,
-        run: &mut EpisodeRun,
+        run: &mut EpisodeRun<P>,
         pp: &PushPoint,
         goal: Pose,
         index: usize,
@@ -782,7 +860,14 @@ impl Executor {
             Err(_) => return Ok((0, RoundEnd::SolverFailed, 0.0, None)),
         };
         let target = self.com_state(&goal);
-        let mut measured = run.sim.measured_pose();
+        let mut measured = match run.plant.measure() {
+            Ok(m) => m,
+            Err(e) => {
+                run.abort(aborted(e)?);
+                return Ok((0, RoundEnd::Aborted, 0.0, None));
+            }
+        };
+        run.measured = measured;
         let start_com = self.com_state(&measured);
         let mcr = Mcr::for_round(
             Point2::new(start_com[0], start_com[1]),
@@ -804,14 +889,24 @@ impl Executor {
             }
             let d = measured.vec_to_world(u);
             let len = d.norm();
-            run.sim.step(d, len / self.config.pusher_speed)?;
+            if let Err(e) = run.plant.push(d, self.config.pusher_speed) {
+                run.abort(aborted(e)?);
+                return Ok((step, RoundEnd::Aborted, pushed, Some(mcr)));
+            }
             run.sim_time += len / self.config.pusher_speed;
             run.pusher_travel += len;
             pushed += len;
             run.control_steps += 1;
             run.record(index);
-            measured = run.sim.measured_pose();
-            if run.sim.out_of_workspace() {
+            measured = match run.plant.measure() {
+                Ok(m) => m,
+                Err(e) => {
+                    run.abort(aborted(e)?);
+                    return Ok((step + 1, RoundEnd::Aborted, pushed, Some(mcr)));
+                }
+            };
+            run.measured = measured;
+            if run.plant.out_of_workspace() {
                 return Ok((step + 1, RoundEnd::OutOfWorkspace, pushed, Some(mcr)));
             }
             if self.at_goal(&measured, &goal) {
@@ -821,8 +916,8 @@ impl Executor {
             if !mcr.contains(Point2::new(com[0], com[1])) {
                 return Ok((step + 1, RoundEnd::LeftMcr, pushed, Some(mcr)));
             }
-            let contact = measured.to_body(run.sim.pusher());
-            if (contact - pp.pusher_centre(run.sim.pusher_radius())).norm() > self.config.max_contact_drift {
+            let contact = measured.to_body(run.plant.pusher());
+            if (contact - pp.pusher_centre(run.plant.pusher_radius())).norm() > self.config.max_contact_drift {
                 return Ok((step + 1, RoundEnd::ContactLost, pushed, Some(mcr)));
             }
             history.push(self.error(&measured, &goal));
@@ -835,5 +930,13 @@ impl Executor {
             }
         }
         Ok((self.config.round_steps, RoundEnd::StepLimit, pushed, Some(mcr)))
+    }
+}
+
+/// The reason of an abort, or the simulator error to propagate.
+fn aborted(e: PlantError) -> Result<String, ExecError> {
+    match e {
+        PlantError::Aborted(reason) => Ok(reason),
+        PlantError::Sim(e) => Err(e.into()),
     }
 }

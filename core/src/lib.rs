@@ -36,6 +36,7 @@ pub mod mcr;
 pub mod motion_cone;
 pub mod mpc;
 pub mod object;
+pub mod plant;
 pub mod relocation;
 pub mod sim;
 

@@ -10,13 +10,7 @@ use switchpush_core::relocation::RelocationMode;
 use switchpush_core::sim::PoseNoise;
 use switchpush_core::{Object, Pose};
 
-/// Sec. 4.4: position (0.1, 0.1, 0), angle (0, 0, −π/2) and combined
-/// (−0.1, 0.1, −3π/4) adjustments, each to (0, 0, 0).
-const CANONICAL: [(&str, [f64; 3]); 3] = [
-    ("position", [0.1, 0.1, 0.0]),
-    ("angle", [0.0, 0.0, -std::f64::consts::FRAC_PI_2]),
-    ("combined", [-0.1, 0.1, -3.0 * std::f64::consts::FRAC_PI_4]),
-];
+use switchpush_core::eval::CANONICAL_CASES as CANONICAL;
 
 fn pose(p: [f64; 3]) -> Pose {
     Pose::new(p[0], p[1], p[2])

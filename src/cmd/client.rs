@@ -99,6 +99,16 @@ enum TasksAction {
     Watch { id: String },
     /// Cancel a task.
     Cancel { id: String },
+    /// List a task's stored episodes, oldest first.
+    Episodes { id: String },
+    /// Show one stored episode; with --json, with its rounds and trajectory.
+    Episode {
+        id: String,
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the workers the server has seen.
+    Workers,
 }
 
 #[derive(Subcommand)]
@@ -151,6 +161,25 @@ enum SubmitSpec {
         #[arg(long)]
         watch: bool,
     },
+    /// Run one live episode on a lab cell (from wherever the object is).
+    LiveEpisode {
+        /// The cell's id.
+        #[arg(long)]
+        cell: String,
+        #[arg(long)]
+        object: String,
+        #[arg(long = "object-version", default_value_t = 0)]
+        object_version: u32,
+        /// Goal pose of {B} in {W}: X,Y,THETA (m, m, rad).
+        #[arg(long, value_name = "X,Y,THETA", value_parser = crate::args::pose, allow_hyphen_values = true, default_value = "0,0,0")]
+        to: switchpush_core::Pose,
+        /// Model version id or alias (e.g. production); none: the greedy selector.
+        #[arg(long)]
+        model: Option<String>,
+        /// Wait and print the task's events until it ends.
+        #[arg(long)]
+        watch: bool,
+    },
 }
 
 fn state_name(s: i32) -> String {
@@ -192,6 +221,65 @@ fn print_task(t: &pb::Task) {
         print!("  error: {}", t.error);
     }
     println!();
+}
+
+fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
+}
+
+fn print_episode(e: &pb::Episode) {
+    print!(
+        "{}  {} v{}  {}  success {}  {} points",
+        e.id,
+        e.object,
+        e.object_version,
+        if e.live { "live" } else { "sim" },
+        e.success,
+        e.trajectory_points
+    );
+    if !e.cell_id.is_empty() {
+        print!("  cell {}", e.cell_id);
+    }
+    if !e.abort_reason.is_empty() {
+        print!("  aborted: {}", e.abort_reason);
+    }
+    println!("  {}", e.metrics_json);
+}
+
+/// An episode as one JSON object: its metrics, rounds and trajectory (in
+/// core's `[x, y, theta]` form).
+fn episode_json(e: &pb::Episode) -> serde_json::Value {
+    let parse = |s: &str| serde_json::from_str::<serde_json::Value>(s).unwrap_or(serde_json::Value::Null);
+    let trajectory: Vec<serde_json::Value> = e
+        .trajectory
+        .iter()
+        .map(|p| {
+            let pose = p.pose.unwrap_or_default();
+            let pusher = p.pusher.unwrap_or_default();
+            serde_json::json!({
+                "t": p.t,
+                "pose": [pose.x, pose.y, pose.theta],
+                "pusher": [pusher.x, pusher.y],
+                "round": p.round,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "id": e.id,
+        "task_id": e.task_id,
+        "object": e.object,
+        "object_version": e.object_version,
+        "live": e.live,
+        "cell_id": e.cell_id,
+        "success": e.success,
+        "abort_reason": e.abort_reason,
+        "metrics": parse(&e.metrics_json),
+        "rounds": parse(&e.rounds_json),
+        "trajectory": trajectory,
+        "created_unix_ms": e.created_unix_ms,
+    })
 }
 
 async fn watch(c: &Client, id: &str) -> Result<()> {
@@ -277,6 +365,27 @@ pub fn tasks(a: TasksArgs) -> Result<()> {
                         };
                         (c.submit_evaluate(spec).await?, watch)
                     }
+                    SubmitSpec::LiveEpisode {
+                        cell,
+                        object,
+                        object_version,
+                        to,
+                        model,
+                        watch,
+                    } => {
+                        let spec = pb::LiveEpisodeSpec {
+                            cell_id: cell,
+                            object,
+                            object_version,
+                            goal: Some(pb::Pose {
+                                x: to.x,
+                                y: to.y,
+                                theta: to.theta,
+                            }),
+                            model: model.unwrap_or_default(),
+                        };
+                        (c.submit_live_episode(spec).await?, watch)
+                    }
                 };
                 print_task(&task);
                 if w {
@@ -320,6 +429,29 @@ pub fn tasks(a: TasksArgs) -> Result<()> {
             }
             TasksAction::Watch { id } => watch(&c, &id).await?,
             TasksAction::Cancel { id } => print_task(&c.cancel_task(&id).await?),
+            TasksAction::Episodes { id } => {
+                for e in c.all_episodes(&id).await? {
+                    print_episode(&e);
+                }
+            }
+            TasksAction::Episode { id, json } => {
+                let e = c.get_episode(&id).await?;
+                if json {
+                    println!("{}", episode_json(&e));
+                } else {
+                    print_episode(&e);
+                }
+            }
+            TasksAction::Workers => {
+                for w in c.list_workers().await? {
+                    let ago = now_ms().saturating_sub(w.last_seen_unix_ms) as f64 / 1000.0;
+                    print!("{}  last seen {ago:.0} s ago", w.id);
+                    if !w.active_tasks.is_empty() {
+                        print!("  running {}", w.active_tasks.join(", "));
+                    }
+                    println!();
+                }
+            }
         }
         Ok(())
     })

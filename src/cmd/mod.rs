@@ -1,9 +1,12 @@
 //! One module per subcommand.
 
+pub mod cell_sim;
 pub mod client;
 pub mod common;
 pub mod episode;
 pub mod eval;
+pub mod live;
+pub mod live_eval;
 pub mod loadtest;
 pub mod objects;
 pub mod serve;

@@ -19,7 +19,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use switchpush_core::learn::{EpochMetrics, OptimizerKind, TrainConfig, Trainer};
+use switchpush_core::learn::{
+    EpochMetrics, LoopEnd, LoopHooks, LoopPlan, OptimizerKind, TrainConfig, Trainer, train_loop,
+};
 
 #[derive(Clone, Copy, ValueEnum)]
 enum OptimizerArg {
@@ -154,6 +156,33 @@ fn message(m: &EpochMetrics) -> String {
     s
 }
 
+/// The command line's side of the training loop: a checkpoint next to
+/// `--out`, a `--log` line and the progress bar after every epoch.
+struct Hooks<'a> {
+    ckpt: &'a Path,
+    log: Option<std::fs::File>,
+    pb: ProgressBar,
+}
+
+impl LoopHooks for Hooks<'_> {
+    type Error = anyhow::Error;
+
+    fn epoch_done(&mut self, trainer: &Trainer, m: &EpochMetrics) -> Result<()> {
+        trainer.save_checkpoint(self.ckpt)?;
+        if let Some(f) = self.log.as_mut() {
+            writeln!(f, "{}", serde_json::to_string(m)?).context("--log: writing")?;
+        }
+        self.pb.set_message(message(m));
+        self.pb.set_position(m.epoch as u64);
+        Ok(())
+    }
+
+    fn epochs_finished(&mut self, _: &Trainer) -> Result<()> {
+        self.pb.finish_and_clear();
+        Ok(())
+    }
+}
+
 pub fn run(a: TrainArgs) -> Result<()> {
     let object = args::load_object(&a.object)?;
     let exec = a.exec.config()?;
@@ -181,8 +210,14 @@ pub fn run(a: TrainArgs) -> Result<()> {
         Trainer::new(object, exec, config.clone(), a.seed)?
     };
     let fixed = a.epochs;
-    let cap = fixed.unwrap_or(a.max_epochs);
-    let mut log = match &a.log {
+    let plan = LoopPlan {
+        epochs: fixed,
+        max_epochs: Some(a.max_epochs),
+        eval_episodes: a.eval_episodes,
+        eval_seed: a.eval_seed,
+    };
+    let cap = plan.cap(&trainer);
+    let log = match &a.log {
         Some(path) => Some(
             std::fs::OpenOptions::new()
                 .create(true)
@@ -196,26 +231,16 @@ pub fn run(a: TrainArgs) -> Result<()> {
     };
     let pb = bar(cap as u64);
     pb.set_position(trainer.epoch().min(cap) as u64);
-    while trainer.epoch() < cap && (fixed.is_some() || !trainer.targets_met()) {
-        let m = trainer.train_epoch(fixed.is_none())?;
-        trainer.save_checkpoint(&ckpt)?;
-        if let Some(f) = log.as_mut() {
-            writeln!(f, "{}", serde_json::to_string(&m)?).context("--log: writing")?;
-        }
-        pb.set_message(message(&m));
-        pb.set_position(m.epoch as u64);
-    }
-    pb.finish_and_clear();
-    let final_eval = if a.eval_episodes > 0 {
-        Some(trainer.final_evaluation(a.eval_episodes, a.eval_seed)?)
-    } else {
-        None
+    let mut hooks = Hooks { ckpt: &ckpt, log, pb };
+    let out = match train_loop(&mut trainer, &plan, &mut hooks)? {
+        LoopEnd::Finished(out) => out,
+        LoopEnd::Cancelled => bail!("training was cancelled"),
     };
-    let model = trainer.model_file(final_eval)?;
+    let (final_eval, model) = (out.final_eval, out.model);
     model.save(&a.out)?;
     let decision_us = decision_time_us(&trainer)?;
     let p = trainer.progress();
-    let met = fixed.is_none() && trainer.targets_met();
+    let met = out.targets_met;
     if a.json {
         println!(
             "{}",

@@ -1,65 +1,264 @@
 //! `switchpush worker`: lease tasks from a server and run them.
+//!
+//! Settings come from flags, then environment variables, then the
+//! `[worker]` table of a TOML `--config` file, then the defaults (as
+//! `serve`, see [`super::serve::ConfigFile`]).
 
-use anyhow::{Context, Result};
+use super::serve::{ConfigFile, Env, config_file, process_env};
+use anyhow::{Context, Result, bail};
 use clap::Args;
 use std::path::PathBuf;
 use std::time::Duration;
 
 #[derive(Args)]
 pub struct WorkerArgs {
-    /// The server's gRPC URL.
-    #[arg(long, default_value = "http://127.0.0.1:50051")]
-    server: String,
-    /// A worker token (env SWITCHPUSH_WORKER_TOKEN).
-    #[arg(long, env = "SWITCHPUSH_WORKER_TOKEN", hide_env_values = true)]
+    /// A TOML file whose [worker] table holds these settings (env
+    /// SWITCHPUSH_CONFIG); flags and environment variables override it.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// The server's gRPC URL [default: http://127.0.0.1:50051] (env
+    /// SWITCHPUSH_SERVER).
+    #[arg(long)]
+    server: Option<String>,
+    /// A worker token (env SWITCHPUSH_WORKER_TOKEN). It is all a worker
+    /// needs: objects and models are read through the worker API.
+    #[arg(long)]
     token: Option<String>,
-    /// A client token for reading custom objects and downloading models
-    /// (env SWITCHPUSH_TOKEN).
-    #[arg(long = "client-token", env = "SWITCHPUSH_TOKEN", hide_env_values = true)]
-    client_token: Option<String>,
-    /// Concurrent tasks.
-    #[arg(long, default_value_t = 1)]
-    slots: usize,
-    /// This worker's name (default: worker-<pid>).
+    /// Concurrent tasks [default: 1].
+    #[arg(long)]
+    slots: Option<usize>,
+    /// This worker's name [default: worker-<pid>].
     #[arg(long)]
     id: Option<String>,
-    /// Lease length (s).
-    #[arg(long = "lease-seconds", default_value_t = 30)]
-    lease_seconds: u32,
-    /// Heartbeat interval (s).
-    #[arg(long = "heartbeat-seconds", default_value_t = 5.0)]
-    heartbeat_seconds: f64,
-    /// Scratch folder for checkpoints.
+    /// Lease length (s), 1 to 600 [default: 30].
+    #[arg(long = "lease-seconds")]
+    lease_seconds: Option<u32>,
+    /// Heartbeat interval (s), shorter than the lease [default: 5].
+    #[arg(long = "heartbeat-seconds")]
+    heartbeat_seconds: Option<f64>,
+    /// Scratch folder for checkpoints [default: in the system temp folder].
     #[arg(long = "work-dir")]
     work_dir: Option<PathBuf>,
+    /// Also lease live-episode tasks and run them on cells over zenoh.
+    #[arg(long)]
+    live: bool,
+    /// Where the cells are: zenoh endpoints to connect to [default:
+    /// tcp/127.0.0.1:7447], to listen on [default: none], multicast scouting.
+    #[command(flatten)]
+    zenoh: super::live::ZenohArgs,
+}
+
+const WORKER_KEYS: [&str; 10] = [
+    "live_episodes",
+    "zenoh_connect",
+    "server",
+    "token",
+    "slots",
+    "id",
+    "lease_seconds",
+    "heartbeat_seconds",
+    "work_dir",
+    "eval_episodes",
+];
+
+fn get<T: serde::de::DeserializeOwned>(file: &mut Option<ConfigFile>, key: &str) -> Result<Option<T>> {
+    match file.as_mut() {
+        Some(f) => f.take(key),
+        None => Ok(None),
+    }
+}
+
+/// Flags > environment > config file > defaults.
+pub fn settings(a: &WorkerArgs, env: Env) -> Result<switchpush_worker::WorkerConfig> {
+    let mut file: Option<ConfigFile> = config_file(a.config.as_deref(), env, "worker")?;
+    // Read (and so check) every key of the file, whatever overrides it.
+    let f_server: Option<String> = get(&mut file, "server")?;
+    let f_token: Option<String> = get(&mut file, "token")?;
+    let f_slots: Option<usize> = get(&mut file, "slots")?;
+    let f_id: Option<String> = get(&mut file, "id")?;
+    let f_lease: Option<u32> = get(&mut file, "lease_seconds")?;
+    let f_heartbeat: Option<f64> = get(&mut file, "heartbeat_seconds")?;
+    let f_work_dir: Option<PathBuf> = get(&mut file, "work_dir")?;
+    let f_eval: Option<usize> = get(&mut file, "eval_episodes")?;
+    let f_live: Option<bool> = get(&mut file, "live_episodes")?;
+    let f_connect: Option<Vec<String>> = get(&mut file, "zenoh_connect")?;
+    if let Some(f) = file {
+        f.finish(&WORKER_KEYS)?;
+    }
+
+    let server = a
+        .server
+        .clone()
+        .or_else(|| env("SWITCHPUSH_SERVER"))
+        .or(f_server)
+        .unwrap_or_else(|| "http://127.0.0.1:50051".to_string());
+    let mut c = switchpush_worker::WorkerConfig::new(server);
+    c.token = a
+        .token
+        .clone()
+        .filter(|t| !t.is_empty())
+        .or_else(|| env("SWITCHPUSH_WORKER_TOKEN"))
+        .or(f_token.filter(|t| !t.is_empty()));
+    c.slots = a.slots.or(f_slots).unwrap_or(1);
+    if let Some(id) = a.id.clone().or(f_id) {
+        c.worker_id = id;
+    }
+    if let Some(d) = a.work_dir.clone().or(f_work_dir) {
+        c.work_dir = d;
+    }
+    c.lease_seconds = a.lease_seconds.or(f_lease).unwrap_or(30);
+    if let Some(n) = f_eval {
+        c.eval_episodes = n;
+    }
+    c.live_episodes = a.live || f_live.unwrap_or(false);
+    let mut zenoh = a.zenoh.clone();
+    if zenoh.connect.is_empty()
+        && let Some(connect) = f_connect
+    {
+        zenoh.connect = connect;
+    }
+    c.zenoh = zenoh.controller();
+    c.zenoh.to_config().context("zenoh")?;
+    let heartbeat = a.heartbeat_seconds.or(f_heartbeat).unwrap_or(5.0);
+    if !(heartbeat.is_finite() && heartbeat > 0.0) {
+        bail!("heartbeat_seconds (--heartbeat-seconds): must be positive");
+    }
+    c.heartbeat = Duration::from_secs_f64(heartbeat);
+    if c.slots == 0 {
+        bail!("slots (--slots): must be at least 1");
+    }
+    if !(1..=600).contains(&c.lease_seconds) {
+        bail!(
+            "lease_seconds (--lease-seconds): must be 1 to 600, got {}",
+            c.lease_seconds
+        );
+    }
+    if c.heartbeat >= Duration::from_secs(c.lease_seconds.into()) {
+        bail!(
+            "heartbeat_seconds (--heartbeat-seconds): must be shorter than the lease ({} s)",
+            c.lease_seconds
+        );
+    }
+    Ok(c)
 }
 
 pub fn run(a: WorkerArgs) -> Result<()> {
-    let mut c = switchpush_worker::WorkerConfig::new(a.server);
-    c.token = a.token.filter(|t| !t.is_empty());
-    c.client_token = a.client_token.filter(|t| !t.is_empty());
-    c.slots = a.slots;
-    if let Some(id) = a.id {
-        c.worker_id = id;
-    }
-    if let Some(d) = a.work_dir {
-        c.work_dir = d;
-    }
-    c.lease_seconds = a.lease_seconds;
-    if !(a.heartbeat_seconds.is_finite() && a.heartbeat_seconds > 0.0) {
-        anyhow::bail!("--heartbeat-seconds: must be positive");
-    }
-    c.heartbeat = Duration::from_secs_f64(a.heartbeat_seconds);
+    let c = settings(&a, &process_env)?;
+    super::serve::init_tracing();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .context("starting the async runtime")?;
+    let live = if c.live_episodes {
+        format!("; live episodes on zenoh {}", c.zenoh.connect.join(", "))
+    } else {
+        String::new()
+    };
     println!(
-        "worker {} of {}: {} slot(s); Ctrl-C stops",
+        "worker {} of {}: {} slot(s){live}; Ctrl-C stops",
         c.worker_id, c.server, c.slots
     );
     rt.block_on(switchpush_worker::run(c, async {
         let _ = tokio::signal::ctrl_c().await;
     }))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+    use std::collections::HashMap;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        a: WorkerArgs,
+    }
+
+    fn args(flags: &[&str]) -> WorkerArgs {
+        Cli::try_parse_from(std::iter::once("worker").chain(flags.iter().copied()))
+            .unwrap()
+            .a
+    }
+
+    fn env_of(vars: &[(&str, &str)]) -> impl Fn(&str) -> Option<String> + use<> {
+        let m: HashMap<String, String> = vars.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        move |k: &str| m.get(k).cloned()
+    }
+
+    fn file(name: &str, text: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("switchpush-worker-config-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("switchpush.toml");
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn flags_beat_environment_beats_file_beats_defaults() {
+        let p = file(
+            "precedence",
+            r#"
+[serve]
+db = "ignored-by-the-worker.db"
+
+[worker]
+server = "http://10.0.0.5:50051"
+token = "file-token"
+slots = 4
+id = "file-id"
+lease_seconds = 20
+heartbeat_seconds = 2.5
+"#,
+        );
+        let path = p.to_str().unwrap();
+        let env = env_of(&[
+            ("SWITCHPUSH_SERVER", "http://env-host:50051"),
+            ("SWITCHPUSH_WORKER_TOKEN", "env-token"),
+        ]);
+        let c = settings(
+            &args(&["--config", path, "--token", "flag-token", "--slots", "2"]),
+            &env,
+        )
+        .unwrap();
+        assert_eq!(c.token.as_deref(), Some("flag-token"));
+        assert_eq!(c.slots, 2);
+        assert_eq!(c.server, "http://env-host:50051");
+        assert_eq!(c.worker_id, "file-id");
+        assert_eq!(c.lease_seconds, 20);
+        assert_eq!(c.heartbeat, Duration::from_millis(2500));
+        let c = settings(&args(&["--config", path]), &env).unwrap();
+        assert_eq!(c.token.as_deref(), Some("env-token"));
+        let c = settings(&args(&["--config", path]), &env_of(&[])).unwrap();
+        assert_eq!(c.token.as_deref(), Some("file-token"));
+        assert_eq!(c.server, "http://10.0.0.5:50051");
+        let c = settings(&args(&[]), &env_of(&[])).unwrap();
+        assert_eq!(c.server, "http://127.0.0.1:50051");
+        assert_eq!(c.token, None);
+        assert_eq!((c.slots, c.lease_seconds), (1, 30));
+        assert_eq!(c.heartbeat, Duration::from_secs(5));
+        let _ = std::fs::remove_dir_all(p.parent().unwrap());
+    }
+
+    #[test]
+    fn config_errors_name_the_file_and_the_key() {
+        let p = file("errors", "[worker]\nsever = \"http://x:1\"\n");
+        let e = settings(&args(&["--config", p.to_str().unwrap()]), &env_of(&[])).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with(&format!("{}: worker.sever: unknown key", p.display())),
+            "{e}"
+        );
+        std::fs::write(&p, "[worker]\nslots = -1\n").unwrap();
+        let e = settings(&args(&["--config", p.to_str().unwrap()]), &env_of(&[])).unwrap_err();
+        assert!(
+            e.to_string().starts_with(&format!("{}: worker.slots: ", p.display())),
+            "{e}"
+        );
+        std::fs::write(&p, "[worker]\nheartbeat_seconds = 40\n").unwrap();
+        let e = settings(&args(&["--config", p.to_str().unwrap()]), &env_of(&[])).unwrap_err();
+        assert!(e.to_string().starts_with("heartbeat_seconds"), "{e}");
+        let _ = std::fs::remove_dir_all(p.parent().unwrap());
+    }
 }

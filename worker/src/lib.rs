@@ -1,36 +1,40 @@
 //! # switchpush-worker
 //!
 //! A worker of the switchpush service: `slots` concurrent loops, each
-//! leasing a task (`TRAIN` or `EVALUATE`; live episodes belong to the cell
-//! executor) from the server's `WorkerService`, running it with
-//! `switchpush_core` on a blocking thread, and reporting back:
+//! leasing a task (`TRAIN` or `EVALUATE`, and `LIVE_EPISODE` with
+//! [`WorkerConfig::live_episodes`]) from the server's `WorkerService`,
+//! running it with `switchpush_core` on a blocking thread, and reporting
+//! back:
 //!
 //! - **Train**: resumes from the task's server-side checkpoint when there is
 //!   one (a re-leased task after a worker died), else starts afresh; after
 //!   every epoch uploads a checkpoint and then reports the epoch's metrics;
 //!   at the end runs the final evaluation, uploads the model file and
-//!   completes with its model version. A worker killed mid-training loses at
-//!   most the epoch in progress.
+//!   completes with its model version (the loop is
+//!   `switchpush_core::learn::train_loop`, as `switchpush train`'s). A
+//!   worker killed mid-training loses at most the epoch in progress.
 //! - **Evaluate**: downloads the model (or uses a `greedy`/`random`
-//!   baseline), runs the episodes, uploads each one and reports an
-//!   `EpisodeResult` event per episode, and completes with the
-//!   `switchpush eval --json` summary as `result_json`.
+//!   baseline), runs the episodes, uploads each one with its trajectory
+//!   (coordinates rounded to 1e-6) and reports an `EpisodeResult` event per
+//!   episode, and completes with the `switchpush eval --json` summary as
+//!   `result_json`.
+//! - **Live episode**: [`run_live_task`], the live executor's entry point.
 //!
 //! Heartbeats run on a timer while a task runs; a heartbeat saying
 //! `cancel_requested` stops the task at the next epoch/episode boundary and
 //! completes it as cancelled. On shutdown a running task is abandoned: its
 //! lease lapses and the server re-queues it.
 //!
-//! The worker token authenticates `WorkerService`. Reading a custom object
-//! and downloading a model go through the client API, with
-//! [`WorkerConfig::client_token`] (falling back to the worker token, which
-//! works when the server's client role is open).
+//! The worker token authenticates `WorkerService`, which also serves the
+//! reads a task needs (objects, model versions and files): a worker needs
+//! no client token.
 //!
 //! `config_json` of a train task is a `TrainConfig` (missing fields take
 //! their defaults) plus two worker keys: `eval_episodes` (episodes of the
 //! final evaluation, default [`WorkerConfig::eval_episodes`]) and
 //! `eval_seed` (default 7, as `switchpush train`).
 
+pub mod live;
 use serde_json::json;
 use std::future::Future;
 use std::path::{Path, PathBuf};
@@ -40,10 +44,12 @@ use std::time::Duration;
 use switchpush_core::Object;
 use switchpush_core::eval::{self, EvalConfig, EvalEpisode};
 use switchpush_core::executor::{ExecConfig, Executor, GreedySelector, Method, RandomSelector, Selector};
-use switchpush_core::learn::{ModelFile, QPolicy, TrainConfig, Trainer};
+use switchpush_core::learn::{
+    EpochMetrics, LearnError, LoopEnd, LoopHooks, LoopPlan, ModelFile, QPolicy, TrainConfig, Trainer, train_loop,
+};
 use switchpush_proto::v1 as pb;
 use switchpush_proto::v1::worker_service_client::WorkerServiceClient;
-use switchpush_sdk::{AuthChannel, Bearer, Client, SdkError};
+use switchpush_sdk::{AuthChannel, Bearer, SdkError};
 use tokio::sync::{mpsc, watch};
 use tonic::service::interceptor::InterceptedService;
 
@@ -54,9 +60,6 @@ pub struct WorkerConfig {
     pub server: String,
     /// A worker token (none: the server's worker role is open).
     pub token: Option<String>,
-    /// A client token for reading objects and downloading models (none:
-    /// use `token`).
-    pub client_token: Option<String>,
     /// This worker's name, recorded with the tasks it runs (slot `i > 0` of
     /// a multi-slot worker is `worker_id/i`).
     pub worker_id: String,
@@ -73,6 +76,13 @@ pub struct WorkerConfig {
     /// Episodes of a training task's final evaluation unless its
     /// `config_json` says `eval_episodes`.
     pub eval_episodes: usize,
+    /// Also lease live-episode tasks (they run in [`run_live_task`]).
+    pub live_episodes: bool,
+    /// Where the lab cells are on zenoh (default: connect to
+    /// tcp/127.0.0.1:7447, multicast scouting off).
+    pub zenoh: switchpush_cell::ZenohOptions,
+    /// The live executor's timeouts and safety settings.
+    pub live: live::LiveConfig,
 }
 
 impl WorkerConfig {
@@ -84,7 +94,6 @@ impl WorkerConfig {
         WorkerConfig {
             server: server.into(),
             token: None,
-            client_token: None,
             work_dir: std::env::temp_dir().join(format!("switchpush-{worker_id}")),
             worker_id,
             slots: 1,
@@ -92,6 +101,9 @@ impl WorkerConfig {
             heartbeat: Duration::from_secs(5),
             poll_interval: Duration::from_millis(500),
             eval_episodes: 120,
+            live_episodes: false,
+            zenoh: switchpush_cell::ZenohOptions::controller(),
+            live: live::LiveConfig::default(),
         }
     }
 }
@@ -123,7 +135,6 @@ pub enum WorkerError {
 struct Ctx {
     config: WorkerConfig,
     worker: WorkerServiceClient<AuthChannel>,
-    client: Client,
 }
 
 /// Runs the worker until `shutdown` resolves (tasks then running are
@@ -163,14 +174,10 @@ pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Re
         message: e.to_string(),
     })?;
     let channel = switchpush_sdk::lazy_channel(&config.server)?;
-    let worker = WorkerServiceClient::new(InterceptedService::new(
-        channel.clone(),
-        Bearer::new(config.token.as_deref())?,
-    ))
-    .max_encoding_message_size(switchpush_sdk::MAX_MESSAGE_BYTES)
-    .max_decoding_message_size(switchpush_sdk::MAX_MESSAGE_BYTES);
-    let client = Client::from_channel(channel, config.client_token.clone().or_else(|| config.token.clone()))?;
-    let ctx = Arc::new(Ctx { config, worker, client });
+    let worker = WorkerServiceClient::new(InterceptedService::new(channel, Bearer::new(config.token.as_deref())?))
+        .max_encoding_message_size(switchpush_sdk::MAX_MESSAGE_BYTES)
+        .max_decoding_message_size(switchpush_sdk::MAX_MESSAGE_BYTES);
+    let ctx = Arc::new(Ctx { config, worker });
     tracing::info!(worker = %ctx.config.worker_id, server = %ctx.config.server, slots = ctx.config.slots, "worker started");
 
     let (stop_tx, stop_rx) = watch::channel(false);
@@ -217,7 +224,7 @@ async fn slot_loop(ctx: Arc<Ctx>, slot: usize, mut stop: watch::Receiver<bool>) 
         }
         let req = pb::LeaseTaskRequest {
             worker_id: id.clone(),
-            kinds: vec![pb::TaskKind::Train as i32, pb::TaskKind::Evaluate as i32],
+            kinds: leased_kinds(&ctx.config),
             lease_seconds: ctx.config.lease_seconds,
         };
         let mut worker = ctx.worker.clone();
@@ -252,6 +259,15 @@ async fn slot_loop(ctx: Arc<Ctx>, slot: usize, mut stop: watch::Receiver<bool>) 
     }
 }
 
+/// The task kinds this worker leases.
+fn leased_kinds(config: &WorkerConfig) -> Vec<i32> {
+    let mut kinds = vec![pb::TaskKind::Train as i32, pb::TaskKind::Evaluate as i32];
+    if config.live_episodes {
+        kinds.push(pb::TaskKind::LiveEpisode as i32);
+    }
+    kinds
+}
+
 /// A message from a task's blocking thread.
 enum Msg {
     /// A progress note (`progress_json`).
@@ -261,8 +277,13 @@ enum Msg {
         checkpoint: Vec<u8>,
         metrics: pb::EpochMetrics,
     },
-    /// An evaluation episode ended.
-    Episode { json: String, result: pb::EpisodeResult },
+    /// An episode ended: the upload (its `lease_id` is filled in by the
+    /// supervisor; a live one sets `live`, `cell_id`, `abort_reason`), then
+    /// the event (its `episode_id` filled in from the upload).
+    Episode {
+        upload: pb::UploadEpisodeRequest,
+        result: pb::EpisodeResult,
+    },
 }
 
 /// What a blocking job produced.
@@ -328,9 +349,12 @@ async fn run_task(ctx: &Arc<Ctx>, worker_id: &str, task: pb::Task, lease_id: Str
             return;
         }
     }
-    let outcome = match prepare(ctx, &task, &lease_id).await {
-        Ok(job) => supervise(ctx, &lease_id, stop, job).await,
-        Err(e) => Outcome::Failed(e),
+    let outcome = match &task.spec {
+        Some(pb::task::Spec::LiveEpisode(spec)) => run_live_task(ctx, &task, spec, &lease_id, stop).await,
+        _ => match prepare(ctx, &task, &lease_id).await {
+            Ok(job) => supervise(ctx, &lease_id, stop, job).await,
+            Err(e) => Outcome::Failed(e),
+        },
     };
     let mut req = pb::CompleteTaskRequest {
         lease_id: lease_id.clone(),
@@ -396,7 +420,7 @@ type JobFn = Box<dyn FnOnce(Job) -> Result<Finish, String> + Send>;
 async fn prepare(ctx: &Arc<Ctx>, task: &pb::Task, lease_id: &str) -> Result<JobFn, String> {
     match &task.spec {
         Some(pb::task::Spec::Train(spec)) => {
-            let object = fetch_object(&ctx.client, &spec.object, spec.object_version).await?;
+            let object = fetch_object(ctx, &spec.object, spec.object_version).await?;
             let cp = ctx
                 .worker
                 .clone()
@@ -419,13 +443,11 @@ async fn prepare(ctx: &Arc<Ctx>, task: &pb::Task, lease_id: &str) -> Result<JobF
             }))
         }
         Some(pb::task::Spec::Evaluate(spec)) => {
-            let object = fetch_object(&ctx.client, &spec.object, spec.object_version).await?;
+            let object = fetch_object(ctx, &spec.object, spec.object_version).await?;
             let model = if spec.model.is_empty() {
                 None
             } else {
-                let data = ctx
-                    .client
-                    .download_model(&spec.model)
+                let data = fetch_model(ctx, &spec.model)
                     .await
                     .map_err(|e| format!("evaluate.model: downloading {}: {e}", spec.model))?;
                 Some(data)
@@ -433,7 +455,7 @@ async fn prepare(ctx: &Arc<Ctx>, task: &pb::Task, lease_id: &str) -> Result<JobF
             let spec = spec.clone();
             Ok(Box::new(move |job| evaluate_job(&job, object, &spec, model)))
         }
-        Some(pb::task::Spec::LiveEpisode(_)) => Err("this worker does not run live episodes".into()),
+        Some(pb::task::Spec::LiveEpisode(_)) => Err("live episodes run in run_live_task".into()),
         None => Err("the task has no spec".into()),
     }
 }
@@ -459,12 +481,173 @@ pub fn object_from_proto(o: &pb::ObjectVersion) -> Result<Object, String> {
     Object::from_spec(&spec).map_err(|e| format!("object {} v{}: {e}", o.name, o.version))
 }
 
-async fn fetch_object(client: &Client, name: &str, version: u32) -> Result<Object, String> {
-    match client.get_object(name, version).await {
-        Ok(o) => object_from_proto(&o),
-        // Without client access a built-in object still works.
-        Err(e) => Object::builtin(name).map_err(|_| format!("fetching object {name} v{version}: {e}")),
+/// An object version, read through `WorkerService` (with the worker
+/// token).
+async fn fetch_object(ctx: &Ctx, name: &str, version: u32) -> Result<Object, String> {
+    let req = pb::GetObjectRequest {
+        name: name.to_string(),
+        version,
+    };
+    match ctx.worker.clone().get_object(req).await {
+        Ok(o) => object_from_proto(&o.into_inner()),
+        // A server without the call still has the built-in objects.
+        Err(e) if e.code() == tonic::Code::Unimplemented => {
+            Object::builtin(name).map_err(|_| format!("fetching object {name} v{version}: {}", SdkError::from(e)))
+        }
+        Err(e) => Err(format!("fetching object {name} v{version}: {}", SdkError::from(e))),
     }
+}
+
+/// A model file by version id, downloaded through `WorkerService` and
+/// checked against the version's size and sha256.
+async fn fetch_model(ctx: &Ctx, id: &str) -> Result<Vec<u8>, SdkError> {
+    fetch_model_version(ctx, id, None).await
+}
+
+/// Downloads a model version by id or, failing that and given the object,
+/// by the object's alias (e.g. `production`).
+async fn fetch_model_version(ctx: &Ctx, id: &str, object: Option<&str>) -> Result<Vec<u8>, SdkError> {
+    let mut w = ctx.worker.clone();
+    let req = pb::GetModelRequest {
+        id: id.to_string(),
+        ..Default::default()
+    };
+    let version = match (w.get_model(req).await, object) {
+        (Ok(v), _) => v.into_inner(),
+        (Err(e), Some(object)) if e.code() == tonic::Code::NotFound || e.code() == tonic::Code::InvalidArgument => {
+            let req = pb::GetModelRequest {
+                object: object.to_string(),
+                alias: id.to_string(),
+                ..Default::default()
+            };
+            w.get_model(req).await?.into_inner()
+        }
+        (Err(e), _) => return Err(e.into()),
+    };
+    let req = pb::GetModelRequest {
+        id: version.id.clone(),
+        ..Default::default()
+    };
+    let mut stream = w.download_model(req).await?.into_inner();
+    switchpush_sdk::collect_model(&version, &mut stream).await
+}
+
+/// The progress event of an episode (its id is filled in from the upload).
+fn episode_result(ep: &EvalEpisode, live: bool) -> pb::EpisodeResult {
+    pb::EpisodeResult {
+        episode_id: String::new(),
+        success: ep.success,
+        decisions: ep.decisions as u32,
+        path_length: ep.path_length,
+        angle_path: ep.angle_path,
+        sim_time_s: ep.sim_time_s,
+        live,
+    }
+}
+
+// ----- live episodes -----
+
+/// Runs a `LIVE_EPISODE` task (leased only with
+/// [`WorkerConfig::live_episodes`]) on its cell over zenoh: fetches the
+/// object and model, opens the cell ([`live::CellLink`]), runs one episode
+/// from wherever the object is to the goal on a blocking thread under
+/// [`supervise`] (heartbeats; a cancel from the API halts the pusher), and
+/// uploads the episode with its trajectory, marked live with its cell and
+/// any abort reason.
+///
+/// The task succeeds when the episode ran to an end (its `success` says
+/// whether the object reached the goal); it fails when the episode was
+/// aborted (stale mocap, a lost cell, a refused command), with the reason;
+/// it is cancelled on a cancel.
+async fn run_live_task(
+    ctx: &Arc<Ctx>,
+    task: &pb::Task,
+    spec: &pb::LiveEpisodeSpec,
+    lease_id: &str,
+    stop: watch::Receiver<bool>,
+) -> Outcome {
+    match prepare_live(ctx, task, spec).await {
+        Ok(job) => supervise(ctx, lease_id, stop, job).await,
+        Err(e) => Outcome::Failed(e),
+    }
+}
+
+async fn prepare_live(ctx: &Arc<Ctx>, task: &pb::Task, spec: &pb::LiveEpisodeSpec) -> Result<JobFn, String> {
+    switchpush_cell::keys::validate_cell_id(&spec.cell_id).map_err(|e| format!("live_episode.{e}"))?;
+    let Some(goal) = spec.goal.as_ref() else {
+        return Err("live_episode.goal: is missing".into());
+    };
+    let goal = switchpush_core::Pose::new(goal.x, goal.y, goal.theta);
+    let object = fetch_object(ctx, &spec.object, spec.object_version).await?;
+    let (exec, policy) = if spec.model.is_empty() {
+        (ExecConfig::default(), None)
+    } else {
+        let data = fetch_model_version(ctx, &spec.model, Some(&spec.object))
+            .await
+            .map_err(|e| format!("live_episode.model: downloading {}: {e}", spec.model))?;
+        let text = std::str::from_utf8(&data).map_err(|_| "live_episode.model: not UTF-8".to_string())?;
+        let file = ModelFile::parse(text, "live_episode.model").map_err(|e| e.to_string())?;
+        let exec = file.exec;
+        let policy = QPolicy::from_model(file, &object).map_err(|e| format!("live_episode.model: {e}"))?;
+        (exec, Some(policy))
+    };
+    let session = ctx
+        .config
+        .zenoh
+        .open()
+        .await
+        .map_err(|e| format!("opening zenoh: {e}"))?;
+    let live_config = ctx.config.live.clone();
+    let cell_id = spec.cell_id.clone();
+    let model = spec.model.clone();
+    tracing::info!(task = %task.id, cell = %cell_id, "live episode");
+    Ok(Box::new(move |job| {
+        let mut link = live::CellLink::open(&session, &cell_id, live_config).map_err(|e| e.to_string())?;
+        link.set_cancel_flag(job.cancel.clone());
+        let mut selector: Box<dyn Selector> = match policy {
+            Some(p) => Box::new(p),
+            None => Box::new(GreedySelector),
+        };
+        let start = link.latest_pose();
+        let r = live::run_live_episode(&mut link, &object, goal, selector.as_mut(), exec).map_err(|e| e.to_string())?;
+        let e = &r.episode;
+        let ep = EvalEpisode::of(start, 0, e);
+        let mut v = serde_json::to_value(&ep).map_err(|e| e.to_string())?;
+        v["end"] = json!(e.end);
+        v["final_pose"] = json!(e.final_pose);
+        v["goal"] = json!(e.goal);
+        v["rounds"] = serde_json::to_value(&e.rounds).unwrap_or(json!([]));
+        v["trajectory"] = trajectory_json(&e.trajectory);
+        v["latency_us"] = json!(r.latency);
+        job.send(Msg::Episode {
+            upload: pb::UploadEpisodeRequest {
+                episode_json: v.to_string(),
+                live: true,
+                cell_id: cell_id.clone(),
+                abort_reason: e.abort_reason.clone().unwrap_or_default(),
+                ..Default::default()
+            },
+            result: episode_result(&ep, true),
+        })?;
+        if let Some(reason) = &e.abort_reason {
+            return Err(format!("the live episode was aborted: {reason}"));
+        }
+        let result = json!({
+            "success": e.success,
+            "end": e.end,
+            "cell": cell_id,
+            "model": model,
+            "decisions": e.decisions,
+            "path_length": e.path_length,
+            "final_pose": e.final_pose,
+            "wall_time_s": e.wall_time_s,
+            "latency_us": r.latency,
+        });
+        Ok(Finish {
+            result_json: result.to_string(),
+            model: None,
+        })
+    }))
 }
 
 /// Runs a blocking job, relaying its messages, heartbeating, and handling
@@ -508,8 +691,10 @@ async fn supervise(ctx: &Arc<Ctx>, lease_id: &str, mut stop: watch::Receiver<boo
                             Err(e) => Err(e),
                         }
                     }
-                    Msg::Episode { json, mut result } => {
-                        match w.upload_episode(pb::UploadEpisodeRequest { lease_id: lease(), episode_json: json, live: false }).await {
+                    Msg::Episode { mut upload, mut result } => {
+                        upload.lease_id = lease();
+                        result.live = upload.live;
+                        match w.upload_episode(upload).await {
                             Ok(r) => {
                                 result.episode_id = r.into_inner().episode_id;
                                 w.report_progress(pb::ReportProgressRequest {
@@ -635,39 +820,18 @@ fn train_job(
     })))?;
     // As `switchpush train`: a fixed number of epochs, or to the targets
     // within the hard cap.
-    let fixed = (spec.epochs > 0).then_some(spec.epochs as usize);
-    let cap = fixed.unwrap_or(trainer.config().targets.max_epochs);
-    while trainer.epoch() < cap && (fixed.is_some() || !trainer.targets_met()) {
-        if job.cancelled() {
-            return Err("cancelled".into());
-        }
-        let m = trainer.train_epoch(fixed.is_none()).map_err(|e| e.to_string())?;
-        trainer.save_checkpoint(&ckpt).map_err(|e| e.to_string())?;
-        let data = std::fs::read(&ckpt).map_err(|e| format!("{}: {e}", ckpt.display()))?;
-        job.send(Msg::Epoch {
-            checkpoint: data,
-            metrics: pb::EpochMetrics {
-                epoch: m.epoch as u32,
-                success_rate: m.train_success,
-                epsilon: m.epsilon,
-                loss: m.mean_loss.unwrap_or(f64::NAN),
-                wall_time_s: m.wall_s,
-            },
-        })?;
-    }
-    if job.cancelled() {
-        return Err("cancelled".into());
-    }
-    let final_eval = if eval_episodes > 0 {
-        Some(
-            trainer
-                .final_evaluation(eval_episodes, eval_seed)
-                .map_err(|e| e.to_string())?,
-        )
-    } else {
-        None
+    let plan = LoopPlan {
+        epochs: (spec.epochs > 0).then_some(spec.epochs as usize),
+        max_epochs: None,
+        eval_episodes,
+        eval_seed,
     };
-    let model = trainer.model_file(final_eval).map_err(|e| e.to_string())?;
+    let mut hooks = TrainHooks { job, ckpt: &ckpt };
+    let out = match train_loop(&mut trainer, &plan, &mut hooks).map_err(|JobError(e)| e)? {
+        LoopEnd::Finished(out) => out,
+        LoopEnd::Cancelled => return Err("cancelled".into()),
+    };
+    let model = out.model;
     let bytes = serde_json::to_vec_pretty(&model).map_err(|e| e.to_string())?;
     let p = trainer.progress();
     let result = json!({
@@ -676,17 +840,78 @@ fn train_job(
         "seed": trainer.seed(),
         "epochs": trainer.epoch(),
         "resumed": resumed,
-        "targets_met": fixed.is_none() && trainer.targets_met(),
+        "targets_met": out.targets_met,
         "train_target_epoch": p.train_target_epoch,
         "targets_met_epoch": p.targets_met_epoch,
         "updates": trainer.updates(),
         "wall_s": model.metrics.wall_s,
-        "final_eval": final_eval,
+        "final_eval": out.final_eval,
     });
     Ok(Finish {
         result_json: result.to_string(),
         model: Some(bytes),
     })
+}
+
+/// A training job's error: a message.
+struct JobError(String);
+
+impl From<LearnError> for JobError {
+    fn from(e: LearnError) -> JobError {
+        JobError(e.to_string())
+    }
+}
+
+/// The worker's side of the training loop: after every epoch a checkpoint
+/// then the epoch's metrics go to the server; a cancel request stops it.
+struct TrainHooks<'a> {
+    job: &'a Job,
+    ckpt: &'a Path,
+}
+
+impl LoopHooks for TrainHooks<'_> {
+    type Error = JobError;
+
+    fn epoch_done(&mut self, trainer: &Trainer, m: &EpochMetrics) -> Result<(), JobError> {
+        trainer.save_checkpoint(self.ckpt)?;
+        let data = std::fs::read(self.ckpt).map_err(|e| JobError(format!("{}: {e}", self.ckpt.display())))?;
+        self.job
+            .send(Msg::Epoch {
+                checkpoint: data,
+                metrics: pb::EpochMetrics {
+                    epoch: m.epoch as u32,
+                    success_rate: m.train_success,
+                    epsilon: m.epsilon,
+                    loss: m.mean_loss.unwrap_or(f64::NAN),
+                    wall_time_s: m.wall_s,
+                },
+            })
+            .map_err(JobError)
+    }
+
+    fn cancelled(&mut self) -> bool {
+        self.job.cancelled()
+    }
+}
+
+/// Rounds to 1e-6 (µm, µrad, µs): an uploaded trajectory's precision.
+fn micro(v: f64) -> f64 {
+    (v * 1e6).round() / 1e6
+}
+
+/// An episode's trajectory as `episode_json`'s `trajectory`.
+pub fn trajectory_json(points: &[switchpush_core::executor::TrajectoryPoint]) -> serde_json::Value {
+    points
+        .iter()
+        .map(|p| {
+            json!({
+                "t": micro(p.t),
+                "pose": [micro(p.pose[0]), micro(p.pose[1]), micro(p.pose[2])],
+                "pusher": [micro(p.pusher[0]), micro(p.pusher[1])],
+                "round": p.round,
+            })
+        })
+        .collect()
 }
 
 fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Option<Vec<u8>>) -> Result<Finish, String> {
@@ -743,22 +968,19 @@ fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Optio
             None if random => Box::new(RandomSelector::new(seed)),
             None => Box::new(GreedySelector),
         };
-        let run = exec.start(start, config.goal, seed, false).map_err(|e| e.to_string())?;
+        // Recorded, for the trajectory: recording changes nothing else.
+        let run = exec.start(start, config.goal, seed, true).map_err(|e| e.to_string())?;
         let e = exec.run_to_end(run, selector.as_mut()).map_err(|e| e.to_string())?;
         let ep = EvalEpisode::of(start, seed, &e);
         let mut v = serde_json::to_value(&ep).map_err(|e| e.to_string())?;
         v["rounds"] = serde_json::to_value(&e.rounds).unwrap_or(json!([]));
+        v["trajectory"] = trajectory_json(&e.trajectory);
         job.send(Msg::Episode {
-            json: v.to_string(),
-            result: pb::EpisodeResult {
-                episode_id: String::new(),
-                success: ep.success,
-                decisions: ep.decisions as u32,
-                path_length: ep.path_length,
-                angle_path: ep.angle_path,
-                sim_time_s: ep.sim_time_s,
-                live: false,
+            upload: pb::UploadEpisodeRequest {
+                episode_json: v.to_string(),
+                ..Default::default()
             },
+            result: episode_result(&ep, false),
         })?;
         episodes.push(ep);
     }
@@ -800,5 +1022,78 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(object_from_proto(&o).unwrap().name(), "T");
+    }
+
+    #[test]
+    fn live_episodes_are_leased_only_when_asked_for() {
+        let mut c = WorkerConfig::new("http://127.0.0.1:1");
+        let kinds = leased_kinds(&c);
+        assert!(kinds.contains(&(pb::TaskKind::Train as i32)) && kinds.contains(&(pb::TaskKind::Evaluate as i32)));
+        assert!(!kinds.contains(&(pb::TaskKind::LiveEpisode as i32)));
+        c.live_episodes = true;
+        assert!(leased_kinds(&c).contains(&(pb::TaskKind::LiveEpisode as i32)));
+    }
+
+    #[test]
+    fn trajectories_upload_in_the_servers_format_rounded_to_micro_units() {
+        let p = switchpush_core::executor::TrajectoryPoint {
+            t: 0.123_456_789,
+            pose: [0.1, -0.000_000_4, 1.234_567_89],
+            pusher: [1.000_000_6, 2.0],
+            round: 3,
+        };
+        let v = trajectory_json(&[p]);
+        assert_eq!(
+            v,
+            json!([{"t": 0.123457, "pose": [0.1, -0.0, 1.234568], "pusher": [1.000001, 2.0], "round": 3}])
+        );
+    }
+
+    /// A live task with a bad spec fails naming the field, before any
+    /// network call (the server here does not exist).
+    #[tokio::test]
+    async fn a_bad_live_task_fails_naming_the_field() {
+        let config = WorkerConfig::new("http://127.0.0.1:1");
+        let channel = switchpush_sdk::lazy_channel(&config.server).unwrap();
+        let worker = WorkerServiceClient::new(InterceptedService::new(channel, Bearer::new(None).unwrap()));
+        let ctx = Arc::new(Ctx { config, worker });
+        let goal = Some(pb::Pose {
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+        });
+        for (spec, want) in [
+            (
+                pb::LiveEpisodeSpec {
+                    cell_id: "cell-1".into(),
+                    object: "T".into(),
+                    ..Default::default()
+                },
+                "live_episode.goal: is missing",
+            ),
+            (
+                pb::LiveEpisodeSpec {
+                    cell_id: "a/b".into(),
+                    object: "T".into(),
+                    goal,
+                    ..Default::default()
+                },
+                "live_episode.cell_id:",
+            ),
+        ] {
+            let task = pb::Task {
+                id: "t1".into(),
+                spec: Some(pb::task::Spec::LiveEpisode(spec.clone())),
+                ..Default::default()
+            };
+            let (_tx, rx) = watch::channel(false);
+            let out = tokio::time::timeout(Duration::from_secs(10), run_live_task(&ctx, &task, &spec, "lease", rx))
+                .await
+                .expect("in time");
+            match out {
+                Outcome::Failed(e) => assert!(e.starts_with(want), "{e}"),
+                _ => panic!("expected a failure"),
+            }
+        }
     }
 }

@@ -1,0 +1,203 @@
+//! `switchpush cell-sim`: a simulated lab cell on zenoh (rapier3d physics),
+//! until Ctrl-C.
+
+use crate::args;
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use switchpush_cell::ZenohOptions;
+use switchpush_cell::msg::Workspace;
+use switchpush_core::Pose;
+use switchpush_gateway_sim::{MocapConfig, PhysicsConfig, SimCell, SimCellConfig};
+
+#[derive(Args)]
+pub struct CellSimArgs {
+    /// The cell id: the {cell_id} of its key expressions switchpush/cells/{cell_id}/….
+    #[arg(long, default_value = "lab1")]
+    cell: String,
+    /// A built-in object by name, or a custom object JSON file.
+    #[arg(long, default_value = "T")]
+    object: String,
+    /// Where the object starts, at rest: X,Y,THETA of {B} in {W} (m, m, rad).
+    #[arg(long, value_name = "X,Y,THETA", value_parser = args::pose, allow_hyphen_values = true)]
+    from: Pose,
+    /// A pusher that cannot lift (can_lift = false: LIFT and LOWER are rejected).
+    #[arg(long)]
+    planar: bool,
+    /// Where the pusher centre starts: X,Y (default: the workspace corner farthest from the object).
+    #[arg(long, value_name = "X,Y", value_parser = args::vec2, allow_hyphen_values = true)]
+    pusher: Option<[f64; 2]>,
+    /// Start with the pusher lifted.
+    #[arg(long)]
+    lifted: bool,
+    /// zenoh endpoint to listen on (repeatable). Default tcp/127.0.0.1:7447,
+    /// unless --zenoh-connect is given.
+    #[arg(long = "zenoh-listen", value_name = "ENDPOINT")]
+    zenoh_listen: Vec<String>,
+    /// zenoh endpoint to connect to, e.g. a router (repeatable).
+    #[arg(long = "zenoh-connect", value_name = "ENDPOINT")]
+    zenoh_connect: Vec<String>,
+    /// Discover peers by UDP multicast (off by default).
+    #[arg(long)]
+    multicast_scouting: bool,
+    /// The workspace: XMIN,XMAX,YMIN,YMAX (m).
+    #[arg(long, value_name = "XMIN,XMAX,YMIN,YMAX", value_parser = workspace, allow_hyphen_values = true,
+          default_value = "-0.3,0.3,-0.3,0.3")]
+    workspace: Workspace,
+    /// Fastest pusher speed (m/s).
+    #[arg(long = "max-speed", default_value = "0.1", value_parser = args::finite)]
+    max_speed: f64,
+    /// Halt when no command arrives for this long while moving (s).
+    #[arg(long = "command-timeout", default_value = "0.3", value_parser = args::finite)]
+    command_timeout: f64,
+    /// Heartbeat period (s).
+    #[arg(long = "heartbeat-period", default_value = "0.02", value_parser = args::finite)]
+    heartbeat_period: f64,
+    /// Mocap rate (Hz).
+    #[arg(long = "mocap-rate", default_value = "120", value_parser = args::finite)]
+    mocap_rate: f64,
+    /// Standard deviation of the mocap noise on x and y (m).
+    #[arg(long = "mocap-noise-xy", default_value = "0", value_parser = args::finite)]
+    mocap_noise_xy: f64,
+    /// Standard deviation of the mocap noise on θ (rad).
+    #[arg(long = "mocap-noise-theta", default_value = "0", value_parser = args::finite)]
+    mocap_noise_theta: f64,
+    /// Mocap latency: delay between a measurement and its publication (s).
+    #[arg(long = "mocap-latency", default_value = "0", value_parser = args::finite)]
+    mocap_latency: f64,
+    /// Probability that a mocap sample is dropped.
+    #[arg(long = "mocap-drop", default_value = "0", value_parser = args::finite)]
+    mocap_drop: f64,
+    /// Seed of the mocap noise and dropouts.
+    #[arg(long, default_value = "0")]
+    seed: u64,
+    /// Object mass (kg).
+    #[arg(long, default_value = "0.2", value_parser = args::finite)]
+    mass: f64,
+    /// Object–table friction.
+    #[arg(long = "mu-table", default_value = "0.3", value_parser = args::finite)]
+    mu_table: f64,
+    /// Pusher–object friction μ_c (Table 3: 0.6).
+    #[arg(long = "mu-c", default_value = "0.6", value_parser = args::finite)]
+    mu_c: f64,
+    /// Object height (m).
+    #[arg(long, default_value = "0.03", value_parser = args::finite)]
+    height: f64,
+    /// Pusher radius (m), published as the description's pusher_radius.
+    #[arg(long = "pusher-radius", default_value = "0.012", value_parser = args::finite)]
+    pusher_radius: f64,
+    /// Physics steps per second.
+    #[arg(long = "physics-hz", default_value = "480", value_parser = args::finite)]
+    physics_hz: f64,
+}
+
+fn workspace(s: &str) -> Result<Workspace, String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().map_err(|_| format!("{p:?} is not a number")))
+        .collect::<Result<_, _>>()?;
+    let [x_min, x_max, y_min, y_max] = v[..] else {
+        return Err(format!("expected XMIN,XMAX,YMIN,YMAX (4 numbers), got {}", v.len()));
+    };
+    if !v.iter().all(|x| x.is_finite()) || x_min >= x_max || y_min >= y_max {
+        return Err("expected finite numbers with XMIN < XMAX and YMIN < YMAX".into());
+    }
+    Ok(Workspace {
+        x_min,
+        x_max,
+        y_min,
+        y_max,
+    })
+}
+
+fn init_logs() {
+    use tracing_subscriber::EnvFilter;
+    let filter = std::env::var("RUST_LOG")
+        .ok()
+        .and_then(|v| EnvFilter::try_new(v).ok())
+        .unwrap_or_else(|| EnvFilter::new("warn,switchpush_gateway_sim=info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+pub fn run(a: CellSimArgs) -> Result<()> {
+    init_logs();
+    let object = args::load_object(&a.object)?;
+    if a.physics_hz <= 0.0 {
+        bail!("--physics-hz: must be > 0, got {}", a.physics_hz);
+    }
+    let mut config = SimCellConfig::new(&a.cell, object, a.from.as_array());
+    config.can_lift = !a.planar;
+    config.pusher_start = a.pusher;
+    config.pusher_lifted = a.lifted;
+    config.workspace = a.workspace;
+    config.max_speed = a.max_speed;
+    config.command_timeout_s = a.command_timeout;
+    config.heartbeat_period_s = a.heartbeat_period;
+    config.mocap = MocapConfig {
+        rate_hz: a.mocap_rate,
+        noise_xy: a.mocap_noise_xy,
+        noise_theta: a.mocap_noise_theta,
+        latency_s: a.mocap_latency,
+        drop_probability: a.mocap_drop,
+        seed: a.seed,
+    };
+    config.physics = PhysicsConfig {
+        dt: 1.0 / a.physics_hz,
+        mass: a.mass,
+        mu_table: a.mu_table,
+        mu_pusher: a.mu_c,
+        height: a.height,
+        pusher_radius: a.pusher_radius,
+        ..PhysicsConfig::default()
+    };
+    let listen = if a.zenoh_listen.is_empty() && a.zenoh_connect.is_empty() {
+        vec![switchpush_cell::session::DEFAULT_ENDPOINT.to_string()]
+    } else {
+        a.zenoh_listen.clone()
+    };
+    let zenoh = ZenohOptions {
+        connect: a.zenoh_connect.clone(),
+        listen,
+        multicast_scouting: a.multicast_scouting,
+    };
+    let start = config.start;
+    let (name, can_lift, rate) = (config.object.name().to_string(), config.can_lift, config.mocap.rate_hz);
+    let cell = SimCell::start_with(config, &zenoh).context("starting the simulated cell")?;
+    let mut where_ = Vec::new();
+    if !zenoh.listen.is_empty() {
+        where_.push(format!("listening on {}", zenoh.listen.join(", ")));
+    }
+    if !zenoh.connect.is_empty() {
+        where_.push(format!("connecting to {}", zenoh.connect.join(", ")));
+    }
+    println!(
+        "cell-sim {}: {}; serving switchpush/cells/{}/* (protocol v1, simulated, {}), {} at ({}, {}, {}), mocap {} Hz; Ctrl-C to stop",
+        a.cell,
+        where_.join(", "),
+        a.cell,
+        if can_lift { "can lift" } else { "planar" },
+        name,
+        start[0],
+        start[1],
+        start[2],
+        rate
+    );
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the signal handler")?;
+    rt.block_on(async {
+        let mut tick = tokio::time::interval(std::time::Duration::from_millis(200));
+        loop {
+            tokio::select! {
+                r = tokio::signal::ctrl_c() => return r.context("waiting for Ctrl-C"),
+                _ = tick.tick() => if !cell.is_running() { bail!("the cell's physics thread stopped") },
+            }
+        }
+    })?;
+    cell.stop().context("stopping the cell")?;
+    eprintln!("cell-sim {}: stopped", a.cell);
+    Ok(())
+}

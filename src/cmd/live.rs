@@ -1,0 +1,130 @@
+//! `switchpush live`: one live episode on a lab cell over zenoh, without the
+//! server. Prints what `switchpush episode` prints, plus the cell and the
+//! control loop's latency.
+
+use super::common::{ExecArgs, load_policy, selector};
+use super::episode::episode_json;
+use crate::args;
+use anyhow::{Context, Result};
+use clap::Args;
+use std::path::PathBuf;
+use switchpush_cell::ZenohOptions;
+use switchpush_core::Pose;
+use switchpush_core::executor::Selector;
+use switchpush_worker::live::{CellLink, LiveConfig, run_live_episode};
+
+/// zenoh endpoints and discovery, shared by `live`, `worker` and `cell-sim`.
+#[derive(Args, Clone, Debug)]
+pub struct ZenohArgs {
+    /// zenoh endpoint to connect to (repeatable).
+    #[arg(long = "zenoh-connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// zenoh endpoint to listen on (repeatable). Default: none.
+    #[arg(long = "zenoh-listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Discover peers by UDP multicast (off by default).
+    #[arg(long = "multicast-scouting")]
+    pub multicast_scouting: bool,
+}
+
+impl ZenohArgs {
+    /// A controller's options: connect to tcp/127.0.0.1:7447 unless told
+    /// otherwise.
+    pub fn controller(&self) -> ZenohOptions {
+        let mut o = ZenohOptions::controller();
+        if !self.connect.is_empty() || !self.listen.is_empty() {
+            o.connect = self.connect.clone();
+        }
+        o.listen = self.listen.clone();
+        o.multicast_scouting = self.multicast_scouting;
+        o
+    }
+}
+
+#[derive(Args)]
+pub struct LiveArgs {
+    /// The cell's id (its key expressions are switchpush/cells/ID/...).
+    #[arg(long)]
+    cell: String,
+    /// Built-in object name or JSON object file: the object on the cell's table.
+    #[arg(long)]
+    object: String,
+    /// Goal pose of {B} in {W}: X,Y,THETA (m, m, rad).
+    #[arg(long, value_name = "X,Y,THETA", value_parser = args::pose, allow_hyphen_values = true)]
+    to: Pose,
+    /// A model file from `switchpush train`.
+    #[arg(long, value_name = "FILE", conflicts_with = "selector")]
+    model: Option<PathBuf>,
+    /// greedy | random | fixed:ID, when no --model.
+    #[arg(long)]
+    selector: Option<String>,
+    /// Seed for the random selector.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+    /// Abort when no mocap sample arrives for this long (ms).
+    #[arg(long = "stale-mocap-ms", default_value_t = 100)]
+    stale_mocap_ms: u64,
+    /// Abort when no heartbeat arrives for this long (ms).
+    #[arg(long = "heartbeat-timeout-ms", default_value_t = 150)]
+    heartbeat_timeout_ms: u64,
+    /// How long to wait for the cell's description, heartbeat and first samples (ms).
+    #[arg(long = "connect-timeout-ms", default_value_t = 3000)]
+    connect_timeout_ms: u64,
+    #[command(flatten)]
+    exec: ExecArgs,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+    /// Leave the trajectory out of the JSON.
+    #[arg(long = "no-trajectory")]
+    no_trajectory: bool,
+}
+
+pub fn run(a: LiveArgs) -> Result<()> {
+    let object = args::load_object(&a.object)?;
+    let config = a.exec.config()?;
+    let mut sel: Box<dyn Selector> = match (&a.model, &a.selector) {
+        (Some(path), _) => Box::new(load_policy(path, &object, config.method)?),
+        (None, Some(name)) => selector(name, &object, a.seed)?,
+        (None, None) => anyhow::bail!("--model or --selector: one is needed"),
+    };
+    let live = LiveConfig {
+        stale_mocap: std::time::Duration::from_millis(a.stale_mocap_ms),
+        heartbeat_timeout: std::time::Duration::from_millis(a.heartbeat_timeout_ms),
+        connect_timeout: std::time::Duration::from_millis(a.connect_timeout_ms),
+        controller: "switchpush-live".into(),
+        ..LiveConfig::default()
+    };
+    let session = a.zenoh.controller().open_blocking()?;
+    let mut link = CellLink::open(&session, &a.cell, live).with_context(|| format!("opening cell {}", a.cell))?;
+    let result = run_live_episode(&mut link, &object, a.to, sel.as_mut(), config)?;
+    let e = &result.episode;
+    if a.json {
+        let mut v = episode_json(e, !a.no_trajectory);
+        v["live"] = serde_json::json!({
+            "cell": result.cell.cell_id,
+            "latency_us": result.latency,
+        });
+        println!("{}", serde_json::to_string(&v)?);
+    } else {
+        println!(
+            "{}: {} decisions, {} control steps; path {:.3} m; wall {:.1} s; final pose ({:.4}, {:.4}, {:.4}); command latency p50 {:.0} µs, p99 {:.0} µs",
+            if e.success { "success" } else { "FAILED" },
+            e.decisions,
+            e.control_steps,
+            e.path_length,
+            e.wall_time_s,
+            e.final_pose[0],
+            e.final_pose[1],
+            e.final_pose[2],
+            result.latency.p50_us,
+            result.latency.p99_us,
+        );
+        if let Some(reason) = &e.abort_reason {
+            println!("  aborted: {reason}");
+        }
+    }
+    Ok(())
+}

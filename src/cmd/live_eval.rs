@@ -1,0 +1,312 @@
+//! `switchpush live-eval`: the sim-to-cell transfer test and the live
+//! control loop's latency, in one process.
+//!
+//! Starts `--cells` simulated cells (gateway-sim, rapier3d physics) on one
+//! loopback zenoh session and serves them all from one controller session,
+//! as one worker serving several cells: one thread per cell runs live
+//! episodes (the paper's three canonical cases, then `--random` random
+//! starts) one after another, resetting its cell between episodes. Prints
+//! the success rates and the latency from a mocap sample's arrival to the
+//! command computed on it leaving.
+
+use super::common::{ExecArgs, load_policy, selector};
+use crate::args;
+use anyhow::{Context, Result, anyhow};
+use clap::Args;
+use serde_json::json;
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use switchpush_cell::ZenohOptions;
+use switchpush_cell::msg::CellReset;
+use switchpush_core::Pose;
+use switchpush_core::eval::{CANONICAL_CASES, EvalConfig, starts};
+use switchpush_core::executor::{Executor, Selector};
+use switchpush_gateway_sim::{SimCell, SimCellConfig, free_loopback_endpoint};
+use switchpush_worker::live::{CellLink, LatencyStats, LiveConfig, run_live_episode};
+
+#[derive(Args)]
+pub struct LiveEvalArgs {
+    /// Built-in object name or JSON object file.
+    #[arg(long)]
+    object: String,
+    /// A model file from `switchpush train` (trained in the quasi-static simulator).
+    #[arg(long, value_name = "FILE", conflicts_with = "selector")]
+    model: Option<PathBuf>,
+    /// greedy | random | fixed:ID, when no --model.
+    #[arg(long)]
+    selector: Option<String>,
+    /// Simulated cells served at once.
+    #[arg(long, default_value_t = 8)]
+    cells: usize,
+    /// Random starts after the three canonical cases.
+    #[arg(long, default_value_t = 30)]
+    random: usize,
+    /// Seed of the random starts and of the cells' mocap noise.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Mocap rate of the cells (Hz).
+    #[arg(long = "mocap-hz", default_value_t = 120.0)]
+    mocap_hz: f64,
+    /// Mocap position noise (m, standard deviation).
+    #[arg(long = "mocap-noise", default_value_t = 0.0005)]
+    mocap_noise: f64,
+    /// The cells' pusher speed limit (m/s).
+    #[arg(long = "max-speed", default_value_t = 0.1)]
+    max_speed: f64,
+    #[command(flatten)]
+    exec: ExecArgs,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+struct Outcome {
+    case: String,
+    start: [f64; 3],
+    success: bool,
+    end: String,
+    abort_reason: Option<String>,
+    decisions: usize,
+    path_length: f64,
+    wall_time_s: f64,
+    final_error_mm: f64,
+    latencies: Vec<Duration>,
+    parts: Vec<[Duration; 3]>,
+}
+
+pub fn run(a: LiveEvalArgs) -> Result<()> {
+    if a.cells == 0 || a.cells > 64 {
+        anyhow::bail!("--cells: must be 1 to 64, got {}", a.cells);
+    }
+    let object = args::load_object(&a.object)?;
+    let mut config = a.exec.config()?;
+    // --planar (from the executor's flags) makes the cells planar too.
+    let planar = matches!(config.relocation, switchpush_core::relocation::RelocationMode::Planar);
+    config.pusher_speed = config.pusher_speed.min(a.max_speed);
+    if a.model.is_none() && a.selector.is_none() {
+        anyhow::bail!("--model or --selector: one is needed");
+    }
+    let make_selector = {
+        let (model, name, object, method, seed) = (
+            a.model.clone(),
+            a.selector.clone(),
+            object.clone(),
+            config.method,
+            a.seed,
+        );
+        move |i: u64| -> Result<Box<dyn Selector>> {
+            Ok(match (&model, &name) {
+                (Some(path), _) => Box::new(load_policy(path, &object, method)?),
+                (None, Some(n)) => selector(n, &object, seed + i)?,
+                (None, None) => unreachable!("checked above"),
+            })
+        }
+    };
+    // The episodes: canonical cases, then random starts as `switchpush eval` draws them.
+    let exec = Executor::new(object.clone(), config)?;
+    let mut cases: VecDeque<(String, [f64; 3])> = CANONICAL_CASES.iter().map(|(n, p)| (n.to_string(), *p)).collect();
+    let eval = EvalConfig {
+        episodes: a.random,
+        seed: a.seed,
+        ..EvalConfig::default()
+    };
+    for (i, (p, _)) in starts(&exec, &eval).into_iter().enumerate() {
+        cases.push_back((format!("random-{i}"), p.as_array()));
+    }
+    let total = cases.len();
+    let cases = Arc::new(Mutex::new(cases));
+
+    // The cells on one session listening on loopback; the controller on another.
+    let endpoint = free_loopback_endpoint()?;
+    let cell_session = ZenohOptions {
+        listen: vec![endpoint.clone()],
+        ..Default::default()
+    }
+    .open_blocking()?;
+    let controller = ZenohOptions {
+        connect: vec![endpoint.clone()],
+        ..Default::default()
+    }
+    .open_blocking()?;
+    let mut cells = Vec::new();
+    for i in 0..a.cells {
+        let mut c = SimCellConfig::new(&format!("eval{i}"), object.clone(), [0.0, 0.0, 0.0]);
+        c.can_lift = !planar;
+        c.pusher_lifted = !planar;
+        c.max_speed = a.max_speed;
+        c.mocap.rate_hz = a.mocap_hz;
+        c.mocap.noise_xy = a.mocap_noise;
+        c.mocap.noise_theta = a.mocap_noise * 4.0;
+        c.mocap.seed = a.seed.wrapping_add(i as u64);
+        cells.push(SimCell::start(c, cell_session.clone()).with_context(|| format!("starting cell eval{i}"))?);
+    }
+    eprintln!(
+        "live-eval: {} episodes of {} on {} simulated cells ({} Hz mocap, {} m/s), zenoh on {endpoint}",
+        total,
+        object.name(),
+        a.cells,
+        a.mocap_hz,
+        a.max_speed
+    );
+    let wall = Instant::now();
+    let results: Arc<Mutex<Vec<Outcome>>> = Arc::default();
+    let errors: Arc<Mutex<Vec<String>>> = Arc::default();
+    std::thread::scope(|s| {
+        for (i, cell) in cells.iter().enumerate() {
+            let (cases, results, errors) = (cases.clone(), results.clone(), errors.clone());
+            let (controller, object, make_selector) = (&controller, &object, &make_selector);
+            s.spawn(move || {
+                let run = || -> Result<()> {
+                    let id = cell.keys().cell_id.clone();
+                    let mut link = CellLink::open(controller, &id, LiveConfig::default())?;
+                    let mut n = 0u64;
+                    loop {
+                        let Some((case, start)) = cases.lock().map_err(|_| anyhow!("poisoned"))?.pop_front() else {
+                            return Ok(());
+                        };
+                        n += 1;
+                        // Put the object at the start at rest, the pusher
+                        // lifted (or, planar, in the farthest corner).
+                        let park = park(start, cell.description().pusher_radius);
+                        cell.reset(CellReset {
+                            x: start[0],
+                            y: start[1],
+                            theta: start[2],
+                            pusher_x: park[0],
+                            pusher_y: park[1],
+                            lifted: !planar,
+                            seed: (i as u64) << 32 | n,
+                        })?;
+                        let settled = cell.wait_for(Duration::from_secs(3), |s| {
+                            (s.object[0] - start[0]).hypot(s.object[1] - start[1]) < 1e-4 && s.resets >= n
+                        });
+                        if settled.is_none() {
+                            anyhow::bail!("cell {id}: the reset to {start:?} did not take");
+                        }
+                        // Fresh samples after the reset.
+                        std::thread::sleep(Duration::from_millis(50));
+                        let mut sel = make_selector(n)?;
+                        let e = run_live_episode(&mut link, object, Pose::new(0.0, 0.0, 0.0), sel.as_mut(), config)?;
+                        let truth = cell.true_pose();
+                        let ep = e.episode;
+                        results.lock().map_err(|_| anyhow!("poisoned"))?.push(Outcome {
+                            case,
+                            start,
+                            success: ep.success,
+                            end: format!("{:?}", ep.end),
+                            abort_reason: ep.abort_reason.clone(),
+                            decisions: ep.decisions,
+                            path_length: ep.path_length,
+                            wall_time_s: ep.wall_time_s,
+                            final_error_mm: truth[0].hypot(truth[1]) * 1e3,
+                            latencies: e.latencies,
+                            parts: e.latency_parts,
+                        });
+                    }
+                };
+                if let Err(e) = run()
+                    && let Ok(mut errs) = errors.lock()
+                {
+                    errs.push(format!("{e:#}"));
+                }
+            });
+        }
+    });
+    let wall = wall.elapsed().as_secs_f64();
+    for c in cells {
+        c.stop()?;
+    }
+    let errors = errors.lock().map_err(|_| anyhow!("poisoned"))?.clone();
+    if !errors.is_empty() {
+        anyhow::bail!("live-eval: {}", errors.join("; "));
+    }
+    let mut results = std::mem::take(&mut *results.lock().map_err(|_| anyhow!("poisoned"))?);
+    results.sort_by_key(|r| {
+        CANONICAL_CASES.iter().position(|(n, _)| *n == r.case).unwrap_or(3) * 1000
+            + r.case.trim_start_matches("random-").parse::<usize>().unwrap_or(0)
+    });
+    let all: Vec<Duration> = results.iter().flat_map(|r| r.latencies.iter().copied()).collect();
+    let latency = LatencyStats::of(&all);
+    let part = |k: usize| {
+        LatencyStats::of(
+            &results
+                .iter()
+                .flat_map(|r| r.parts.iter().map(|p| p[k]))
+                .collect::<Vec<_>>(),
+        )
+    };
+    let (wake, compute, publish) = (part(0), part(1), part(2));
+    let group = |canonical: bool| -> (usize, usize) {
+        let g: Vec<&Outcome> = results
+            .iter()
+            .filter(|r| r.case.starts_with("random") != canonical)
+            .collect();
+        (g.iter().filter(|r| r.success).count(), g.len())
+    };
+    let (cs, cn) = group(true);
+    let (rs, rn) = group(false);
+    if a.json {
+        let v = json!({
+            "object": object.name(),
+            "cells": a.cells,
+            "planar": planar,
+            "mocap_hz": a.mocap_hz,
+            "canonical": {"successes": cs, "episodes": cn},
+            "random": {"successes": rs, "episodes": rn, "success_rate": rs as f64 / rn.max(1) as f64},
+            "latency_us": latency,
+            "latency_parts_us": {"arrival_to_measure": wake, "measure_to_publish": compute, "publish": publish},
+            "wall_time_s": wall,
+            "episodes": results.iter().map(|r| json!({
+                "case": r.case, "start": r.start, "success": r.success, "end": r.end,
+                "abort_reason": r.abort_reason, "decisions": r.decisions, "path_length": r.path_length,
+                "wall_time_s": r.wall_time_s, "final_error_mm": r.final_error_mm,
+            })).collect::<Vec<_>>(),
+        });
+        println!("{}", serde_json::to_string(&v)?);
+    } else {
+        for r in &results {
+            println!(
+                "{:<10} from ({:+.3}, {:+.3}, {:+.2}): {:<7} {:>2} decisions, path {:.3} m, {:>5.1} s, final {:.1} mm{}",
+                r.case,
+                r.start[0],
+                r.start[1],
+                r.start[2],
+                if r.success { "success" } else { "FAILED" },
+                r.decisions,
+                r.path_length,
+                r.wall_time_s,
+                r.final_error_mm,
+                r.abort_reason.as_ref().map(|x| format!(" ({x})")).unwrap_or_default()
+            );
+        }
+        println!(
+            "{}: canonical {cs}/{cn}, random {rs}/{rn} ({:.3}); command latency over {} commands: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} cells, wall {:.0} s",
+            object.name(),
+            rs as f64 / rn.max(1) as f64,
+            latency.count,
+            latency.p50_us,
+            latency.p99_us,
+            latency.max_us,
+            a.cells,
+            wall
+        );
+        println!(
+            "  of which arrival → measured p50 {:.0} / p99 {:.0} µs; measured → publish (MPC step) p50 {:.0} / p99 {:.0} µs; publish call p50 {:.0} / p99 {:.0} µs",
+            wake.p50_us, wake.p99_us, compute.p50_us, compute.p99_us, publish.p50_us, publish.p99_us
+        );
+    }
+    Ok(())
+}
+
+/// Where the pusher waits before an episode: the inset workspace corner
+/// farthest from the object's start (the cells' workspace is [−0.3, 0.3]²).
+fn park(start: [f64; 3], radius: f64) -> [f64; 2] {
+    let m = 0.3 - radius - 0.01;
+    let corners = [[m, m], [-m, m], [-m, -m], [m, -m]];
+    let d = |c: &[f64; 2]| (c[0] - start[0]).hypot(c[1] - start[1]);
+    corners
+        .into_iter()
+        .fold(corners[0], |best, c| if d(&c) > d(&best) { c } else { best })
+}
