@@ -25,6 +25,22 @@ use zenoh::sample::Sample;
 /// gives up catching up and re-anchors (counted in `overruns`).
 pub const MAX_LAG_S: f64 = 0.2;
 
+/// Where a pusher waits clear of an object at `start`: the workspace
+/// corner farthest from it, inset by the pusher radius and 5 mm.
+pub fn park_position(w: &Workspace, pusher_radius: f64, start: [f64; 3]) -> [f64; 2] {
+    let m = pusher_radius + 0.005;
+    let corners = [
+        [w.x_min + m, w.y_min + m],
+        [w.x_max - m, w.y_min + m],
+        [w.x_max - m, w.y_max - m],
+        [w.x_min + m, w.y_max - m],
+    ];
+    let d = |c: &[f64; 2]| (c[0] - start[0]).hypot(c[1] - start[1]);
+    corners
+        .into_iter()
+        .fold(corners[0], |best, c| if d(&c) > d(&best) { c } else { best })
+}
+
 /// Everything a simulated cell is.
 #[derive(Debug, Clone)]
 pub struct SimCellConfig {
@@ -103,19 +119,7 @@ impl SimCellConfig {
         if let Some(p) = self.pusher_start {
             return p;
         }
-        let w = &self.workspace;
-        let m = self.physics.pusher_radius + 0.005;
-        let corners = [
-            [w.x_min + m, w.y_min + m],
-            [w.x_max - m, w.y_min + m],
-            [w.x_max - m, w.y_max - m],
-            [w.x_min + m, w.y_max - m],
-        ];
-        let d = |c: &[f64; 2]| (c[0] - self.start[0]).hypot(c[1] - self.start[1]);
-        corners.into_iter().fold(
-            [w.x_min + m, w.y_min + m],
-            |best, c| if d(&c) > d(&best) { c } else { best },
-        )
+        park_position(&self.workspace, self.physics.pusher_radius, self.start)
     }
 
     /// Checks every setting; the error names the field.

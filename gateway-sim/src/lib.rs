@@ -86,7 +86,7 @@ pub mod physics;
 /// The messages of the cell protocol.
 pub use switchpush_cell::msg;
 
-pub use cell::{CellSnapshot, SimCell, SimCellConfig, SimCellHandle};
+pub use cell::{CellSnapshot, SimCell, SimCellConfig, SimCellHandle, park_position};
 pub use error::SimError;
 pub use mocap::{MocapConfig, MocapModel};
 pub use physics::{PhysicsConfig, World};

@@ -90,6 +90,21 @@ pub fn selector(name: &str, object: &Object, seed: u64) -> Result<Box<dyn Select
     })
 }
 
+/// `--model FILE` or `--selector NAME`, exactly one of them.
+pub fn model_or_selector(
+    model: Option<&Path>,
+    name: Option<&str>,
+    object: &Object,
+    method: Method,
+    seed: u64,
+) -> Result<Box<dyn Selector>> {
+    match (model, name) {
+        (Some(path), _) => Ok(Box::new(load_policy(path, object, method)?)),
+        (None, Some(name)) => selector(name, object, seed),
+        (None, None) => bail!("--model or --selector: one is needed"),
+    }
+}
+
 /// A learned policy from a model file, checked against the object and the
 /// method the episodes run with.
 pub fn load_policy(path: &Path, object: &Object, method: Method) -> Result<QPolicy> {

@@ -2,7 +2,7 @@
 //! server. Prints what `switchpush episode` prints, plus the cell and the
 //! control loop's latency.
 
-use super::common::{ExecArgs, load_policy, selector};
+use super::common::{ExecArgs, model_or_selector};
 use super::episode::episode_json;
 use crate::args;
 use anyhow::{Context, Result};
@@ -85,11 +85,13 @@ pub struct LiveArgs {
 pub fn run(a: LiveArgs) -> Result<()> {
     let object = args::load_object(&a.object)?;
     let config = a.exec.config()?;
-    let mut sel: Box<dyn Selector> = match (&a.model, &a.selector) {
-        (Some(path), _) => Box::new(load_policy(path, &object, config.method)?),
-        (None, Some(name)) => selector(name, &object, a.seed)?,
-        (None, None) => anyhow::bail!("--model or --selector: one is needed"),
-    };
+    let mut sel: Box<dyn Selector> = model_or_selector(
+        a.model.as_deref(),
+        a.selector.as_deref(),
+        &object,
+        config.method,
+        a.seed,
+    )?;
     let live = LiveConfig {
         stale_mocap: std::time::Duration::from_millis(a.stale_mocap_ms),
         heartbeat_timeout: std::time::Duration::from_millis(a.heartbeat_timeout_ms),

@@ -9,7 +9,7 @@
 //! the success rates and the latency from a mocap sample's arrival to the
 //! command computed on it leaving.
 
-use super::common::{ExecArgs, load_policy, selector};
+use super::common::{ExecArgs, model_or_selector};
 use crate::args;
 use anyhow::{Context, Result, anyhow};
 use clap::Args;
@@ -22,8 +22,8 @@ use switchpush_cell::ZenohOptions;
 use switchpush_cell::msg::CellReset;
 use switchpush_core::Pose;
 use switchpush_core::eval::{CANONICAL_CASES, EvalConfig, starts};
-use switchpush_core::executor::{Executor, Selector};
-use switchpush_gateway_sim::{SimCell, SimCellConfig, free_loopback_endpoint};
+use switchpush_core::executor::Executor;
+use switchpush_gateway_sim::{SimCell, SimCellConfig, free_loopback_endpoint, park_position};
 use switchpush_worker::live::{CellLink, LatencyStats, LiveConfig, run_live_episode};
 
 #[derive(Args)]
@@ -85,25 +85,17 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
     // --planar (from the executor's flags) makes the cells planar too.
     let planar = matches!(config.relocation, switchpush_core::relocation::RelocationMode::Planar);
     config.pusher_speed = config.pusher_speed.min(a.max_speed);
-    if a.model.is_none() && a.selector.is_none() {
-        anyhow::bail!("--model or --selector: one is needed");
-    }
-    let make_selector = {
-        let (model, name, object, method, seed) = (
-            a.model.clone(),
-            a.selector.clone(),
-            object.clone(),
+    let make_selector = |i: u64| {
+        model_or_selector(
+            a.model.as_deref(),
+            a.selector.as_deref(),
+            &object,
             config.method,
-            a.seed,
-        );
-        move |i: u64| -> Result<Box<dyn Selector>> {
-            Ok(match (&model, &name) {
-                (Some(path), _) => Box::new(load_policy(path, &object, method)?),
-                (None, Some(n)) => selector(n, &object, seed + i)?,
-                (None, None) => unreachable!("checked above"),
-            })
-        }
+            a.seed + i,
+        )
     };
+    // Fail now, not on a cell thread, if the selector cannot be made.
+    make_selector(0)?;
     // The episodes: canonical cases, then random starts as `switchpush eval` draws them.
     let exec = Executor::new(object.clone(), config)?;
     let mut cases: VecDeque<(String, [f64; 3])> = CANONICAL_CASES.iter().map(|(n, p)| (n.to_string(), *p)).collect();
@@ -169,7 +161,8 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                         n += 1;
                         // Put the object at the start at rest, the pusher
                         // lifted (or, planar, in the farthest corner).
-                        let park = park(start, cell.description().pusher_radius);
+                        let d = cell.description();
+                        let park = park_position(&d.workspace.unwrap_or_default(), d.pusher_radius, start);
                         cell.reset(CellReset {
                             x: start[0],
                             y: start[1],
@@ -298,15 +291,4 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// Where the pusher waits before an episode: the inset workspace corner
-/// farthest from the object's start (the cells' workspace is [−0.3, 0.3]²).
-fn park(start: [f64; 3], radius: f64) -> [f64; 2] {
-    let m = 0.3 - radius - 0.01;
-    let corners = [[m, m], [-m, m], [-m, -m], [m, -m]];
-    let d = |c: &[f64; 2]| (c[0] - start[0]).hypot(c[1] - start[1]);
-    corners
-        .into_iter()
-        .fold(corners[0], |best, c| if d(&c) > d(&best) { c } else { best })
 }

@@ -532,6 +532,16 @@ async fn fetch_model_version(ctx: &Ctx, id: &str, object: Option<&str>) -> Resul
     switchpush_sdk::collect_model(&version, &mut stream).await
 }
 
+/// A downloaded model file's executor settings and policy for `object`;
+/// errors name `field`.
+fn model_policy(data: &[u8], object: &Object, field: &str) -> Result<(ExecConfig, QPolicy), String> {
+    let text = std::str::from_utf8(data).map_err(|_| format!("{field}: not UTF-8"))?;
+    let file = ModelFile::parse(text, field).map_err(|e| e.to_string())?;
+    let exec = file.exec;
+    let policy = QPolicy::from_model(file, object).map_err(|e| format!("{field}: {e}"))?;
+    Ok((exec, policy))
+}
+
 /// The progress event of an episode (its id is filled in from the upload).
 fn episode_result(ep: &EvalEpisode, live: bool) -> pb::EpisodeResult {
     pb::EpisodeResult {
@@ -585,10 +595,7 @@ async fn prepare_live(ctx: &Arc<Ctx>, task: &pb::Task, spec: &pb::LiveEpisodeSpe
         let data = fetch_model_version(ctx, &spec.model, Some(&spec.object))
             .await
             .map_err(|e| format!("live_episode.model: downloading {}: {e}", spec.model))?;
-        let text = std::str::from_utf8(&data).map_err(|_| "live_episode.model: not UTF-8".to_string())?;
-        let file = ModelFile::parse(text, "live_episode.model").map_err(|e| e.to_string())?;
-        let exec = file.exec;
-        let policy = QPolicy::from_model(file, &object).map_err(|e| format!("live_episode.model: {e}"))?;
+        let (exec, policy) = model_policy(&data, &object, "live_episode.model")?;
         (exec, Some(policy))
     };
     let session = ctx
@@ -917,13 +924,10 @@ pub fn trajectory_json(points: &[switchpush_core::executor::TrajectoryPoint]) ->
 fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Option<Vec<u8>>) -> Result<Finish, String> {
     let (exec_config, policy) = match model {
         Some(data) => {
-            let text = std::str::from_utf8(&data).map_err(|_| "evaluate.model: not UTF-8".to_string())?;
-            let file = ModelFile::parse(text, "evaluate.model").map_err(|e| e.to_string())?;
-            let mut exec = file.exec;
+            let (mut exec, policy) = model_policy(&data, &object, "evaluate.model")?;
             if let Some(m) = core_method(spec.method) {
                 exec.method = m;
             }
-            let policy = QPolicy::from_model(file, &object).map_err(|e| format!("evaluate.model: {e}"))?;
             (exec, Some(policy))
         }
         None => (

@@ -180,6 +180,27 @@ fn decoded<M: prost::Message + Default + Validate>(sample: &zenoh::sample::Sampl
     }
 }
 
+/// Subscribes to `key`, sending each valid message, stamped with its
+/// arrival, into the link's channel.
+fn subscribe<M: prost::Message + Default + Validate + 'static>(
+    session: &zenoh::Session,
+    key: &str,
+    tx: &Sender<Event>,
+    event: fn(M, Instant) -> Event,
+) -> Result<zenoh::pubsub::Subscriber<()>, LiveError> {
+    let tx = tx.clone();
+    session
+        .declare_subscriber(key.to_string())
+        .callback(move |s| {
+            let arrival = Instant::now();
+            if let Some(m) = decoded::<M>(&s) {
+                let _ = tx.send(event(m, arrival));
+            }
+        })
+        .wait()
+        .map_err(|e| LiveError::Zenoh(e.to_string()))
+}
+
 impl CellLink {
     /// Subscribes to the cell and waits (up to `connect_timeout`) for its
     /// description, a heartbeat, a mocap sample and the pusher state.
@@ -187,56 +208,12 @@ impl CellLink {
         let keys = CellKeys::new(cell_id)?;
         let (tx, rx) = mpsc::channel();
         let zerr = |e: zenoh::Error| LiveError::Zenoh(e.to_string());
-        let mut subscribers = Vec::new();
-        let t = tx.clone();
-        subscribers.push(
-            session
-                .declare_subscriber(keys.description.clone())
-                .callback(move |s| {
-                    if let Some(m) = decoded::<CellDescription>(&s) {
-                        let _ = t.send(Event::Description(m));
-                    }
-                })
-                .wait()
-                .map_err(zerr)?,
-        );
-        let t = tx.clone();
-        subscribers.push(
-            session
-                .declare_subscriber(keys.heartbeat.clone())
-                .callback(move |s| {
-                    if let Some(m) = decoded::<Heartbeat>(&s) {
-                        let _ = t.send(Event::Heartbeat(m, Instant::now()));
-                    }
-                })
-                .wait()
-                .map_err(zerr)?,
-        );
-        let t = tx.clone();
-        subscribers.push(
-            session
-                .declare_subscriber(keys.mocap.clone())
-                .callback(move |s| {
-                    let now = Instant::now();
-                    if let Some(m) = decoded::<MocapSample>(&s) {
-                        let _ = t.send(Event::Mocap(m, now));
-                    }
-                })
-                .wait()
-                .map_err(zerr)?,
-        );
-        let t = tx.clone();
-        subscribers.push(
-            session
-                .declare_subscriber(keys.pusher_state.clone())
-                .callback(move |s| {
-                    if let Some(m) = decoded::<PusherState>(&s) {
-                        let _ = t.send(Event::Pusher(m));
-                    }
-                })
-                .wait()
-                .map_err(zerr)?,
-        );
+        let subscribers = vec![
+            subscribe(session, &keys.description, &tx, |m, _| Event::Description(m))?,
+            subscribe(session, &keys.heartbeat, &tx, Event::Heartbeat)?,
+            subscribe(session, &keys.mocap, &tx, Event::Mocap)?,
+            subscribe(session, &keys.pusher_state, &tx, |m, _| Event::Pusher(m))?,
+        ];
         let publisher = session
             .declare_publisher(keys.command.clone())
             .encoding(Encoding::APPLICATION_PROTOBUF)
@@ -503,7 +480,7 @@ impl CellLink {
             if let Some((_, sent)) = &self.active {
                 next = next.min(*sent + keepalive);
             }
-            // Wake at least every 5 ms so `done` conditions on time hold.
+            // Wake at least every 5 ms so a raised cancel flag is seen.
             let timeout = next.saturating_duration_since(now).min(Duration::from_millis(5));
             match self.rx.recv_timeout(timeout) {
                 Ok(Event::Cancel(reason)) => return Err(self.abort(format!("cancelled: {reason}"))),
