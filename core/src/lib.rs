@@ -29,6 +29,7 @@
 pub mod error;
 pub mod eval;
 pub mod executor;
+pub mod feasibility;
 pub mod geometry;
 pub mod learn;
 pub mod limit_surface;
@@ -38,6 +39,7 @@ pub mod mpc;
 pub mod object;
 pub mod plant;
 pub mod relocation;
+pub mod selector;
 pub mod sim;
 
 pub use error::{GeometryError, ObjectError, SimError};

@@ -10,7 +10,7 @@
 use crate::error::SimError;
 use crate::geometry::Pose;
 use crate::relocation::RelocationMode;
-use crate::sim::Simulator;
+use crate::sim::{Simulator, Workspace};
 use nalgebra::{Point2, Vector2};
 use thiserror::Error;
 
@@ -40,6 +40,36 @@ pub struct Approach {
     /// starts lifted above the first point.
     pub path_world: Vec<Point2<f64>>,
     pub mode: RelocationMode,
+    /// How far beyond touching (m) a cell brings the pusher before it
+    /// closes in on the point (where a lifting cell lowers it).
+    pub clearance: f64,
+}
+
+/// A settled, filtered estimate of the object's pose, taken with the
+/// pusher halted and clear of the object.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settled {
+    /// The estimate of the pose of {B} (mean of the window; circular mean
+    /// for θ).
+    pub pose: Pose,
+    /// Whether the object was seen at rest (a window of fresh samples
+    /// within the spread limits) before the settle timeout.
+    pub settled: bool,
+    /// How many samples the estimate averages.
+    pub samples: usize,
+}
+
+/// The mean of poses, θ by its circular mean. `None` for no poses.
+pub fn mean_pose(poses: &[Pose]) -> Option<Pose> {
+    if poses.is_empty() {
+        return None;
+    }
+    let n = poses.len() as f64;
+    let (x, y) = poses.iter().fold((0.0, 0.0), |(x, y), p| (x + p.x, y + p.y));
+    let (s, c) = poses
+        .iter()
+        .fold((0.0, 0.0), |(s, c), p| (s + p.theta.sin(), c + p.theta.cos()));
+    Some(Pose::new(x / n, y / n, s.atan2(c)))
 }
 
 /// The world an episode runs in.
@@ -66,6 +96,14 @@ pub trait Plant {
 
     /// Whether the object's origin has left the workspace.
     fn out_of_workspace(&self) -> bool;
+
+    /// The workspace: it bounds the pusher centre and the object's origin.
+    fn workspace(&self) -> Workspace;
+
+    /// Halts the pusher, moves it by `retreat` (in {W}, away from the
+    /// object), and returns a settled, filtered estimate of the object's
+    /// pose from `samples` fresh measurements. Success is judged on it.
+    fn settle(&mut self, retreat: Vector2<f64>, samples: usize) -> Result<Settled, PlantError>;
 }
 
 /// The quasi-static simulator as a plant: measurements are the true pose
@@ -101,5 +139,26 @@ impl Plant for Simulator {
 
     fn out_of_workspace(&self) -> bool {
         Simulator::out_of_workspace(self)
+    }
+
+    fn workspace(&self) -> Workspace {
+        self.config().workspace
+    }
+
+    /// The quasi-static object is at rest the moment the pusher stops; the
+    /// estimate averages `samples` noisy measurements. A retreat that would
+    /// overlap the object (it cannot, along the outward normal) is skipped.
+    fn settle(&mut self, retreat: Vector2<f64>, samples: usize) -> Result<Settled, PlantError> {
+        // A retreat that would overlap is skipped: the quasi-static object
+        // does not feel a pusher that is still.
+        let away = Simulator::pusher(self) + retreat;
+        let _ = self.place_pusher(away);
+        let poses: Vec<Pose> = (0..samples.max(1)).map(|_| self.measured_pose()).collect();
+        let pose = mean_pose(&poses).unwrap_or_else(|| self.pose());
+        Ok(Settled {
+            pose,
+            settled: true,
+            samples: poses.len(),
+        })
     }
 }

@@ -720,6 +720,7 @@ impl Runner {
             } else {
                 String::new()
             },
+            ..Default::default()
         };
         put(&self.io.heartbeat, &hb, &mut self.snapshot.publish_failures);
     }
@@ -737,6 +738,7 @@ impl Runner {
             contact: if touching { Contact::Touching } else { Contact::None } as i32,
             last_command_seq: self.logic.last_command_seq(),
             moving: self.logic.moving(),
+            ..Default::default()
         };
         self.last_pusher_state = s.stamp;
         put(&self.io.pusher_state, &s, &mut self.snapshot.publish_failures);

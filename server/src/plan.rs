@@ -74,6 +74,7 @@ pub fn plan(
             decision: 0,
             previous: None,
             pusher: None,
+            feasibility: None,
         };
         GreedySelector
             .select(&state, &exec)

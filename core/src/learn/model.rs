@@ -11,6 +11,7 @@
 use super::net::{Mlp, argmax};
 use super::train::TrainingMetrics;
 use super::{LearnError, TrainConfig, state_features};
+use super::net::masked_argmax;
 use crate::executor::{DecisionState, ExecConfig, ExecError, Executor, Method, Selector};
 use crate::geometry::Pose;
 use crate::object::Object;
@@ -350,10 +351,20 @@ impl Selector for QPolicy {
         "dqn".into()
     }
 
+    /// The argmax of Q over the feasible points only (the mask the
+    /// policy was trained with).
     fn select(&mut self, state: &DecisionState<'_>, _exec: &Executor) -> Result<u32, ExecError> {
         if self.ids.is_empty() {
             return Err(ExecError::Selector("the model has no push points".into()));
         }
-        Ok(self.choose(&state.pose, &state.goal))
+        let q = self.q_values(state);
+        let mask: Vec<bool> = self.ids.iter().map(|&id| state.is_feasible(id)).collect();
+        match masked_argmax(&q, &mask) {
+            Some(i) => Ok(self.ids[i]),
+            None => Err(ExecError::Selector(format!(
+                "no feasible push point: {}",
+                state.feasibility.map_or_else(String::new, |f| f.describe())
+            ))),
+        }
     }
 }

@@ -214,6 +214,18 @@ impl QNet {
 }
 
 /// Index of the largest value (the first of equal ones; 0 if empty).
+/// The index of the largest of `v` whose `mask` flag is set (the first of
+/// equals); `None` if none is set. A mask shorter than `v` masks the rest.
+pub(crate) fn masked_argmax(v: &[f32], mask: &[bool]) -> Option<usize> {
+    let mut best: Option<usize> = None;
+    for (i, &x) in v.iter().enumerate() {
+        if mask.get(i).copied().unwrap_or(false) && best.is_none_or(|b| x > v[b]) {
+            best = Some(i);
+        }
+    }
+    best
+}
+
 pub(crate) fn argmax(v: &[f32]) -> usize {
     let mut best = 0;
     for (i, &x) in v.iter().enumerate() {

@@ -2,7 +2,7 @@
 //! Double-DQN targets, Huber loss, burn's optimizer, checkpoints.
 
 use super::model::{ModelFile, ObjectMeta, QPolicy, sha256_hex, write_atomic};
-use super::net::{Mlp, QNet, argmax, to_vec};
+use super::net::{Mlp, QNet, argmax, masked_argmax, to_vec};
 use super::replay::{ReplayBuffer, Transition};
 use super::reward::{self, StepOutcome};
 use super::{LearnError, OptimConfig, OptimizerKind, TrainConfig, bad, state_features};
@@ -475,11 +475,17 @@ impl Trainer {
                 net_s += t1.elapsed().as_secs_f64();
                 q_sum += q.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
                 q_n += 1;
+                // Exploration and the greedy choice both see the executor's
+                // feasibility mask, as the policy does when it is used.
+                let mask = run.feasibility().mask();
+                let feasible: Vec<usize> = (0..n).filter(|&i| mask.get(i).copied().unwrap_or(false)).collect();
                 let explore = self.rng.random::<f64>() < eps;
-                let a = if explore {
-                    self.rng.random_range(0..n)
-                } else {
+                let a = if feasible.is_empty() {
                     argmax(&q)
+                } else if explore {
+                    feasible[self.rng.random_range(0..feasible.len())]
+                } else {
+                    masked_argmax(&q, &mask).unwrap_or(feasible[0])
                 };
                 let t2 = Instant::now();
                 self.exec.step(&mut run, ids[a])?;

@@ -8,24 +8,40 @@
 //! MCR, progress stalls, the contact drifts away from the point, or the
 //! round's step limit. For SP-PP (Sec. 4.1) the round is one open-loop push
 //! primitive. An [`Episode`] is rounds until success (DESIGN.md point 9:
-//! ‖Δp‖ < 0.015 m and |Δθ| < 2.5°), out of workspace, or 70 decisions.
+//! ‖Δp‖ < 0.015 m and |Δθ| < 2.5° by default, settable per episode), out of
+//! workspace, or 70 decisions.
+//!
+//! Every decision is among the feasible points only ([`crate::feasibility`]:
+//! an approach inside the workspace, a relocation path, no repeat of a round
+//! that did not move the object from this state); with none left the episode
+//! aborts, saying why for each point. Success is only declared on a settled
+//! estimate ([`Plant::settle`]): when a measurement first meets the
+//! tolerance the pusher halts, retreats by the approach clearance, and the
+//! plant averages fresh samples of the object at rest; if that estimate
+//! misses, the round ends `goal_not_settled` and the episode goes on.
 //!
 //! Positions in the MPC and the MCR are those of the CoM (eq. 1 moves the
 //! CoM); success and the reward use the pose of {B}, the paper's state.
 
+mod config;
+mod record;
+
+pub use config::{ExecConfig, Method};
+pub use record::{Episode, EpisodeEnd, Round, RoundEnd, SolveStats, TrajectoryPoint};
+
+use crate::feasibility::{self, Feasibility, FeasibilityInput, StallMemory};
 use crate::geometry::{Pose, wrap_angle};
-use crate::mcr::{Mcr, McrParams};
-use crate::mpc::{MpcConfig, MpcController};
+use crate::mcr::Mcr;
+use crate::mpc::MpcController;
 use crate::object::{Object, PushPoint};
-use crate::plant::{Approach, Plant, PlantError};
+use crate::plant::{Approach, Plant, PlantError, Settled};
 use crate::relocation::{self, RelocationMode};
 use crate::sim::{SimConfig, Simulator};
 use nalgebra::{Point2, Vector2};
-use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 use thiserror::Error;
+
+pub use crate::selector::{DecisionState, FixedSelector, GreedySelector, RandomSelector, Selector};
 
 /// Errors of the executor (configuration and set-up, never a solver hiccup:
 /// those end a round and are reported in it).
@@ -39,355 +55,8 @@ pub enum ExecError {
     BadChoice(u32),
     #[error("selector: {0}")]
     Selector(String),
-}
-
-/// Which switching-pushing method runs the rounds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum Method {
-    /// The paper's method: MPC from the chosen point inside its MCR.
-    #[default]
-    SpMpc,
-    /// The primitive baseline of Sec. 4.1: fixed open-loop pushes.
-    SpPp,
-}
-
-/// Why a round ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RoundEnd {
-    Goal,
-    LeftMcr,
-    Stalled,
-    StepLimit,
-    /// The contact slid farther than `max_contact_drift` from the point.
-    ContactLost,
-    /// The MPC reported a failure; the pusher halted.
-    SolverFailed,
-    OutOfWorkspace,
-    /// A planar pusher found no path to the point.
-    Unreachable,
-    /// The SP-PP primitive was executed.
-    PrimitiveDone,
-    /// The plant aborted the episode (a live cell went stale, a cancel).
-    Aborted,
-}
-
-impl RoundEnd {
-    pub fn as_str(&self) -> &'static str {
-        match self {
-            RoundEnd::Goal => "goal",
-            RoundEnd::LeftMcr => "left_mcr",
-            RoundEnd::Stalled => "stalled",
-            RoundEnd::StepLimit => "step_limit",
-            RoundEnd::ContactLost => "contact_lost",
-            RoundEnd::SolverFailed => "solver_failed",
-            RoundEnd::OutOfWorkspace => "out_of_workspace",
-            RoundEnd::Unreachable => "unreachable",
-            RoundEnd::PrimitiveDone => "primitive_done",
-            RoundEnd::Aborted => "aborted",
-        }
-    }
-}
-
-/// Why an episode ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum EpisodeEnd {
-    Success,
-    OutOfWorkspace,
-    DecisionLimit,
-    /// The plant stopped the episode; [`Episode::abort_reason`] says why.
-    Aborted,
-}
-
-/// Executor settings. Defaults follow the paper where it gives a value.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct ExecConfig {
-    pub method: Method,
-    pub mpc: MpcConfig,
-    pub mcr: McrParams,
-    pub sim: SimConfig,
-    pub relocation: RelocationMode,
-    /// Position success threshold (m), "Testing Details": 0.015.
-    pub goal_position: f64,
-    /// Angle success threshold (rad), "Testing Details": 0.0436 (2.5°).
-    pub goal_angle: f64,
-    /// Most decisions (rounds) in an episode, "Testing Details": 70.
-    pub max_decisions: usize,
-    /// Most MPC steps in one round.
-    pub round_steps: usize,
-    /// A round stalls when the error has not dropped by `stall_progress`
-    /// (m, angle weighted by the object's length) in this many steps.
-    pub stall_steps: usize,
-    pub stall_progress: f64,
-    /// A round ends when the contact is this far from its push point (m).
-    pub max_contact_drift: f64,
-    /// Pusher speed while pushing and relocating (m/s), for simulated time.
-    pub pusher_speed: f64,
-    /// SP-PP rotation primitive length (Sec. 4.1: 0.025 m).
-    pub rotation_primitive: f64,
-}
-
-impl Default for ExecConfig {
-    fn default() -> Self {
-        ExecConfig {
-            method: Method::SpMpc,
-            mpc: MpcConfig::default(),
-            mcr: McrParams::default(),
-            sim: SimConfig::default(),
-            relocation: RelocationMode::default(),
-            goal_position: 0.015,
-            goal_angle: 0.0436,
-            max_decisions: 70,
-            round_steps: 40,
-            stall_steps: 5,
-            stall_progress: 0.001,
-            max_contact_drift: 0.01,
-            pusher_speed: 0.05,
-            rotation_primitive: 0.025,
-        }
-    }
-}
-
-fn bad(field: &'static str, message: impl Into<String>) -> ExecError {
-    ExecError::BadConfig {
-        field,
-        message: message.into(),
-    }
-}
-
-impl ExecConfig {
-    pub fn validate(&self) -> Result<(), ExecError> {
-        self.sim.validate()?;
-        let pos = |field: &'static str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(bad(field, format!("must be positive, got {v}")))
-            }
-        };
-        pos("goal_position", self.goal_position)?;
-        pos("goal_angle", self.goal_angle)?;
-        pos("pusher_speed", self.pusher_speed)?;
-        pos("rotation_primitive", self.rotation_primitive)?;
-        pos("max_contact_drift", self.max_contact_drift)?;
-        if !(self.stall_progress.is_finite() && self.stall_progress >= 0.0) {
-            return Err(bad("stall_progress", "must be finite and not negative"));
-        }
-        if !(1..=1000).contains(&self.max_decisions) {
-            return Err(bad(
-                "max_decisions",
-                format!("must be 1..=1000, got {}", self.max_decisions),
-            ));
-        }
-        if !(1..=10_000).contains(&self.round_steps) {
-            return Err(bad(
-                "round_steps",
-                format!("must be 1..=10000, got {}", self.round_steps),
-            ));
-        }
-        if self.stall_steps == 0 {
-            return Err(bad("stall_steps", "must be at least 1"));
-        }
-        if let RelocationMode::Lift { height } = self.relocation
-            && !(height.is_finite() && height >= 0.0)
-        {
-            return Err(bad("relocation.height", "must be finite and not negative"));
-        }
-        let k = self.mcr;
-        if !(k.k > 0.0 && k.k <= 1.0 && k.r_min > 0.0 && k.margin >= 0.0 && k.r_min.is_finite() && k.margin.is_finite())
-        {
-            return Err(bad("mcr", "need 0 < k <= 1, r_min > 0, margin >= 0"));
-        }
-        Ok(())
-    }
-}
-
-/// One recorded state of an episode.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct TrajectoryPoint {
-    /// Simulated time (s).
-    pub t: f64,
-    /// True pose of {B}.
-    pub pose: [f64; 3],
-    /// Pusher disk centre in {W}.
-    pub pusher: [f64; 2],
-    /// Index of the round (0-based).
-    pub round: usize,
-}
-
-/// One round of an episode.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Round {
-    pub point: u32,
-    pub steps: usize,
-    pub end: RoundEnd,
-    /// Pusher travel to reach the point (m).
-    pub relocation_distance: f64,
-    /// Pusher travel while pushing (m).
-    pub push_distance: f64,
-    /// Measured pose of {B} at the round's start and end.
-    pub start: [f64; 3],
-    pub finish: [f64; 3],
-    /// The round's MCR (SP-MPC only), for drawing: centre and `S`.
-    #[serde(skip)]
-    pub mcr: Option<Mcr>,
-    /// The pusher's relocation path in {W} (for drawing).
-    #[serde(skip)]
-    pub relocation_path: Vec<[f64; 2]>,
-}
-
-impl Round {
-    /// A round that ended before any push (no path to the point, or the
-    /// plant aborted during relocation).
-    fn unplayed(point: u32, end: RoundEnd, measured: Pose, relocation_path: Vec<[f64; 2]>) -> Round {
-        let m = measured.as_array();
-        Round {
-            point,
-            steps: 0,
-            end,
-            relocation_distance: 0.0,
-            push_distance: 0.0,
-            start: m,
-            finish: m,
-            mcr: None,
-            relocation_path,
-        }
-    }
-}
-
-/// The outcome and metrics of one episode.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Episode {
-    pub success: bool,
-    pub end: EpisodeEnd,
-    pub decisions: usize,
-    pub control_steps: usize,
-    /// Rounds whose point differs from the previous round's.
-    pub switches: usize,
-    /// Path length of the {B} origin (m).
-    pub path_length: f64,
-    /// Σ|Δθ| (rad).
-    pub angle_path: f64,
-    /// Pusher travel, relocation included (m).
-    pub pusher_travel: f64,
-    /// Simulated time at the configured pusher speed (s).
-    pub sim_time_s: f64,
-    pub wall_time_s: f64,
-    /// MPC solve times (µs).
-    pub mpc_solve_us: SolveStats,
-    pub final_pose: [f64; 3],
-    pub goal: [f64; 3],
-    pub rounds: Vec<Round>,
-    pub trajectory: Vec<TrajectoryPoint>,
-    /// Why the plant aborted the episode, when it did.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub abort_reason: Option<String>,
-}
-
-/// Median and maximum of the MPC solve times.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
-pub struct SolveStats {
-    pub median: f64,
-    pub max: f64,
-    pub count: usize,
-}
-
-impl SolveStats {
-    fn from(times: &mut [Duration]) -> SolveStats {
-        if times.is_empty() {
-            return SolveStats::default();
-        }
-        times.sort();
-        let us = |d: Duration| d.as_secs_f64() * 1e6;
-        SolveStats {
-            median: us(times[times.len() / 2]),
-            max: us(times[times.len() - 1]),
-            count: times.len(),
-        }
-    }
-}
-
-/// What a selector sees when it decides.
-#[derive(Debug, Clone, Copy)]
-pub struct DecisionState<'a> {
-    pub object: &'a Object,
-    /// Measured pose of {B}.
-    pub pose: Pose,
-    pub goal: Pose,
-    /// 0-based decision index in the episode.
-    pub decision: usize,
-    /// The previous round's point.
-    pub previous: Option<u32>,
-    /// The pusher's disk centre in {W}; `None` before the first round.
-    pub pusher: Option<Point2<f64>>,
-}
-
-/// A push-point selection policy π(s) (Sec. 3.3).
-pub trait Selector {
-    fn name(&self) -> String;
-    /// Picks a push point id of `state.object`.
-    fn select(&mut self, state: &DecisionState<'_>, exec: &Executor) -> Result<u32, ExecError>;
-}
-
-/// Always the same point.
-pub struct FixedSelector(pub u32);
-
-impl Selector for FixedSelector {
-    fn name(&self) -> String {
-        format!("fixed:{}", self.0)
-    }
-    fn select(&mut self, _: &DecisionState<'_>, _: &Executor) -> Result<u32, ExecError> {
-        Ok(self.0)
-    }
-}
-
-/// A uniformly random point, seeded.
-pub struct RandomSelector(ChaCha8Rng);
-
-impl RandomSelector {
-    pub fn new(seed: u64) -> Self {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        rng.set_stream(7);
-        RandomSelector(rng)
-    }
-}
-
-impl Selector for RandomSelector {
-    fn name(&self) -> String {
-        "random".into()
-    }
-    fn select(&mut self, state: &DecisionState<'_>, _: &Executor) -> Result<u32, ExecError> {
-        let pts = state.object.push_points();
-        Ok(pts[self.0.random_range(0..pts.len())].id)
-    }
-}
-
-/// The model-based oracle: simulates one round from every point with the
-/// nominal model (no noise, nominal μ_c and h, the measured pose) and takes
-/// the point whose round ends closest to the goal.
-pub struct GreedySelector;
-
-impl Selector for GreedySelector {
-    fn name(&self) -> String {
-        "greedy".into()
-    }
-    fn select(&mut self, state: &DecisionState<'_>, exec: &Executor) -> Result<u32, ExecError> {
-        let mut best: Option<(f64, u32)> = None;
-        for pp in state.object.push_points() {
-            if !exec.reachable(state, pp.id) {
-                continue;
-            }
-            let end = exec.lookahead(state.pose, state.goal, pp.id)?;
-            let cost = exec.error(&end, &state.goal);
-            if best.is_none_or(|(c, _)| cost < c) {
-                best = Some((cost, pp.id));
-            }
-        }
-        best.map(|(_, id)| id)
-            .ok_or_else(|| ExecError::Selector("the object has no push points".into()))
-    }
+    #[error("selector: chose push point {id}, which is not feasible now: {reason}")]
+    Infeasible { id: u32, reason: String },
 }
 
 /// Runs rounds and episodes for one object with one configuration.
@@ -422,6 +91,12 @@ pub struct EpisodeRun<P: Plant = Simulator> {
     last_pose: Option<Pose>,
     path_length: f64,
     angle_path: f64,
+    /// Rounds that did not move the object, by start state.
+    stalls: StallMemory,
+    /// Which points may be chosen for the next decision.
+    feasibility: Feasibility,
+    /// The settled estimate of the last goal check, if it is current.
+    settled: Option<Settled>,
 }
 
 impl<P: Plant> EpisodeRun<P> {
@@ -473,7 +148,7 @@ impl<P: Plant> EpisodeRun<P> {
     }
 
     /// What a selector sees for the next decision.
-    pub fn decision_state<'a>(&self, object: &'a Object) -> DecisionState<'a> {
+    pub fn decision_state<'a>(&'a self, object: &'a Object) -> DecisionState<'a> {
         let previous = self.rounds.last().map(|r| r.point);
         DecisionState {
             object,
@@ -481,8 +156,21 @@ impl<P: Plant> EpisodeRun<P> {
             goal: self.goal,
             decision: self.rounds.len(),
             previous,
-            pusher: previous.map(|_| self.plant.pusher()),
+            pusher: self.pusher_on_table(),
+            feasibility: Some(&self.feasibility),
         }
+    }
+
+    /// Which points may be chosen for the next decision.
+    pub fn feasibility(&self) -> &Feasibility {
+        &self.feasibility
+    }
+
+    /// The pusher's centre if it is in the workspace (a pusher parked
+    /// outside it is lifted above the first point).
+    fn pusher_on_table(&self) -> Option<Point2<f64>> {
+        let p = self.plant.pusher();
+        self.plant.workspace().contains(p.x, p.y).then_some(p)
     }
 }
 
@@ -566,7 +254,7 @@ impl Executor {
         };
         let mut sim = Simulator::new(&self.object, nominal, 0)?;
         sim.reset_at_push_point(&self.object, pose, id)?;
-        let mut run = self.start_with(sim, goal, false)?;
+        let mut run = self.open(sim, goal, false)?;
         self.push_from(&mut run, goal, id, 0)?;
         Ok(run.plant.pose())
     }
@@ -582,13 +270,24 @@ impl Executor {
 
     /// Starts an episode in a prepared plant (object placed, pusher
     /// anywhere clear of it): a simulator, or a live cell.
-    pub fn start_with<P: Plant>(&self, mut plant: P, goal: Pose, record: bool) -> Result<EpisodeRun<P>, ExecError> {
+    pub fn start_with<P: Plant>(&self, plant: P, goal: Pose, record: bool) -> Result<EpisodeRun<P>, ExecError> {
+        let mut run = self.open(plant, goal, record)?;
+        // Already there on the first sample: judge it settled, as always.
+        if run.abort_reason.is_none() && self.at_goal(&run.measured, &run.goal) {
+            self.settle(&mut run, Vector2::zeros());
+        }
+        self.conclude(&mut run);
+        Ok(run)
+    }
+
+    /// A run in `plant` with nothing judged yet (the look-ahead's).
+    fn open<P: Plant>(&self, mut plant: P, goal: Pose, record: bool) -> Result<EpisodeRun<P>, ExecError> {
         let (measured, abort_reason) = match plant.measure() {
             Ok(m) => (m, None),
             Err(PlantError::Aborted(reason)) => (plant.truth(), Some(reason)),
             Err(PlantError::Sim(e)) => return Err(e.into()),
         };
-        let mut run = EpisodeRun {
+        let run = EpisodeRun {
             plant,
             abort_reason,
             goal,
@@ -605,17 +304,64 @@ impl Executor {
             last_pose: None,
             path_length: 0.0,
             angle_path: 0.0,
+            stalls: StallMemory::default(),
+            feasibility: Feasibility::all(&self.object),
+            settled: None,
         };
-        run.end = self.check_end(&run);
         Ok(run)
+    }
+
+    /// Which points may be chosen from the run's current state.
+    pub fn feasibility_of<P: Plant>(&self, run: &EpisodeRun<P>) -> Feasibility {
+        feasibility::judge(&FeasibilityInput {
+            object: &self.object,
+            pusher_radius: run.plant.pusher_radius(),
+            clearance: self.config.approach_clearance,
+            workspace: run.plant.workspace(),
+            mode: self.config.relocation,
+            pose: run.measured,
+            pusher: run.pusher_on_table(),
+            stalls: &run.stalls,
+        })
+    }
+
+    /// Ends the run if it is over; otherwise works out the feasible points
+    /// for the next decision, aborting if there are none.
+    fn conclude<P: Plant>(&self, run: &mut EpisodeRun<P>) {
+        run.end = self.check_end(run);
+        if run.end.is_some() {
+            return;
+        }
+        run.feasibility = self.feasibility_of(run);
+        if !run.feasibility.any() {
+            run.abort(format!("no feasible push point: {}", run.feasibility.describe()));
+            run.end = Some(EpisodeEnd::Aborted);
+        }
+    }
+
+    /// Halts the pusher, retreats it by `retreat`, and replaces the
+    /// measured pose by the settled estimate.
+    fn settle<P: Plant>(&self, run: &mut EpisodeRun<P>, retreat: Vector2<f64>) {
+        match run.plant.settle(retreat, self.config.settle_samples) {
+            Ok(s) => {
+                run.pusher_travel += retreat.norm();
+                run.measured = s.pose;
+                run.settled = Some(s);
+            }
+            Err(e) => match aborted(e) {
+                Ok(reason) => run.abort(reason),
+                Err(e) => run.abort(format!("settling: {e}")),
+            },
+        }
     }
 
     /// Whether the episode is over: at the goal, out of the workspace, or
     /// out of decisions.
     fn check_end<P: Plant>(&self, run: &EpisodeRun<P>) -> Option<EpisodeEnd> {
+        let settled_at_goal = run.settled.is_some_and(|s| s.settled) && self.at_goal(&run.measured, &run.goal);
         if run.abort_reason.is_some() {
             Some(EpisodeEnd::Aborted)
-        } else if self.at_goal(&run.measured, &run.goal) {
+        } else if settled_at_goal {
             Some(EpisodeEnd::Success)
         } else if run.plant.out_of_workspace() {
             Some(EpisodeEnd::OutOfWorkspace)
@@ -632,14 +378,38 @@ impl Executor {
         if let Some(end) = run.end {
             return Err(ExecError::Selector(format!("the episode is over ({end:?})")));
         }
+        self.push_point(id)?;
+        if let Some(why) = run.feasibility.reason(id) {
+            return Err(ExecError::Infeasible {
+                id,
+                reason: why.to_string(),
+            });
+        }
         let index = run.rounds.len();
         let first = index == 0;
         let measured = run.measured;
         let goal = run.goal;
-        let round = self.run_round(run, measured, goal, id, index, first)?;
+        run.settled = None;
+        let mut round = self.run_round(run, measured, goal, id, index, first)?;
         run.measured = Pose::new(round.finish[0], round.finish[1], round.finish[2]);
+        if run.abort_reason.is_none() && (round.end == RoundEnd::Goal || self.at_goal(&run.measured, &goal)) {
+            // Judge success only on a settled estimate, the pusher halted
+            // and clear of the object.
+            let pp = *self.push_point(id)?;
+            let retreat = run.measured.vec_to_world(-pp.normal) * self.config.approach_clearance;
+            self.settle(run, retreat);
+            if round.end == RoundEnd::Goal && !self.at_goal(&run.measured, &goal) {
+                round.end = RoundEnd::GoalNotSettled;
+            }
+            round.finish = run.measured.as_array();
+        }
+        run.stalls.note(
+            id,
+            Pose::new(round.start[0], round.start[1], round.start[2]),
+            run.measured,
+        );
         run.rounds.push(round);
-        run.end = self.check_end(run);
+        self.conclude(run);
         Ok(&run.rounds[index])
     }
 
@@ -655,6 +425,11 @@ impl Executor {
         let rounds = run.rounds;
         let switches = rounds.windows(2).filter(|w| w[0].point != w[1].point).count();
         let mut times = run.solve_times;
+        let estimate = run.measured;
+        let final_error = [
+            (estimate.x - run.goal.x).hypot(estimate.y - run.goal.y),
+            wrap_angle(estimate.theta - run.goal.theta).abs(),
+        ];
         let episode = Episode {
             success: end == EpisodeEnd::Success,
             end,
@@ -668,6 +443,9 @@ impl Executor {
             wall_time_s: run.wall.elapsed().as_secs_f64(),
             mpc_solve_us: SolveStats::from(&mut times),
             final_pose: run.plant.truth().as_array(),
+            final_estimate: estimate.as_array(),
+            final_error,
+            settled: run.settled.is_some_and(|s| s.settled),
             goal: run.goal.as_array(),
             rounds,
             trajectory: run.trajectory,
@@ -743,6 +521,7 @@ impl Executor {
             outward_body: -pp.normal,
             path_world: relocation_path.iter().map(|p| Point2::new(p[0], p[1])).collect(),
             mode: self.config.relocation,
+            clearance: self.config.approach_clearance,
         };
         let start = measured;
         if let Err(e) = run.plant.relocate(&approach) {
@@ -830,6 +609,10 @@ impl Executor {
         let n = ((dist / 0.01).ceil() as usize).max(1);
         for _ in 0..n {
             let seg = d_world / n as f64;
+            let to = run.plant.pusher() + seg;
+            if !run.plant.workspace().contains(to.x, to.y) {
+                return Ok((dist, RoundEnd::WorkspaceLimit));
+            }
             if let Err(e) = run.plant.push(seg, self.config.pusher_speed) {
                 run.abort(aborted(e)?);
                 return Ok((dist, RoundEnd::Aborted));
@@ -852,13 +635,6 @@ impl Executor {
         goal: Pose,
         index: usize,
     ) -> Result<(usize, RoundEnd, f64, Option<Mcr>), ExecError> {
-        let c = pp.position - self.object.com();
-        let mut mpc_config = self.config.mpc;
-        mpc_config.mu_c = self.config.sim.mu_c;
-        let mut mpc = match MpcController::new(mpc_config, c, pp.normal, self.object.limit_surface()) {
-            Ok(m) => m,
-            Err(_) => return Ok((0, RoundEnd::SolverFailed, 0.0, None)),
-        };
         let target = self.com_state(&goal);
         let mut measured = match run.plant.measure() {
             Ok(m) => m,
@@ -868,6 +644,22 @@ impl Executor {
             }
         };
         run.measured = measured;
+        let c = pp.position - self.object.com();
+        let mut mpc_config = self.config.mpc;
+        mpc_config.mu_c = self.config.sim.mu_c;
+        // Fine positioning: a round that starts close to the goal pushes in
+        // short steps, and judges progress on a scale of the tolerance.
+        let fine = self.error(&measured, &goal) < self.config.fine_radius;
+        let mut stall_progress = self.config.stall_progress;
+        if fine {
+            let step = self.config.fine_step;
+            mpc_config.u_max = [mpc_config.u_max[0].min(step), mpc_config.u_max[1].min(step)];
+            stall_progress = stall_progress.min(self.config.goal_position / 4.0);
+        }
+        let mut mpc = match MpcController::new(mpc_config, c, pp.normal, self.object.limit_surface()) {
+            Ok(m) => m,
+            Err(_) => return Ok((0, RoundEnd::SolverFailed, 0.0, None)),
+        };
         let start_com = self.com_state(&measured);
         let mcr = Mcr::for_round(
             Point2::new(start_com[0], start_com[1]),
@@ -889,6 +681,10 @@ impl Executor {
             }
             let d = measured.vec_to_world(u);
             let len = d.norm();
+            let to = run.plant.pusher() + d;
+            if !run.plant.workspace().contains(to.x, to.y) {
+                return Ok((step, RoundEnd::WorkspaceLimit, pushed, Some(mcr)));
+            }
             if let Err(e) = run.plant.push(d, self.config.pusher_speed) {
                 run.abort(aborted(e)?);
                 return Ok((step, RoundEnd::Aborted, pushed, Some(mcr)));
@@ -924,7 +720,7 @@ impl Executor {
             let k = self.config.stall_steps;
             if history.len() > k {
                 let then = history[history.len() - 1 - k];
-                if then - history[history.len() - 1] < self.config.stall_progress {
+                if then - history[history.len() - 1] < stall_progress {
                     return Ok((step + 1, RoundEnd::Stalled, pushed, Some(mcr)));
                 }
             }
