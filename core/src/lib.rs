@@ -27,6 +27,7 @@
 //! networking and no database.
 
 pub mod error;
+pub mod estimate;
 pub mod eval;
 pub mod executor;
 pub mod geometry;
