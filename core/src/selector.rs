@@ -33,6 +33,34 @@ pub struct DecisionState<'a> {
     /// Which points may be chosen now; `None`: all of them (a one-off
     /// decision with no episode around it).
     pub feasibility: Option<&'a Feasibility>,
+    /// The model the episode has estimated from its pushes so far, once
+    /// trusted (`None`: the nominal one).
+    pub model: Option<ModelParams>,
+}
+
+/// The model parameters that matter for a round: the limit-surface ratio
+/// h (m) and the contact friction μ_c.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelParams {
+    pub h: f64,
+    pub mu_c: f64,
+}
+
+impl<'a> DecisionState<'a> {
+    /// A one-off decision with no episode around it: every point allowed,
+    /// the nominal model, the pusher parked.
+    pub fn one_off(object: &'a Object, pose: Pose, goal: Pose) -> DecisionState<'a> {
+        DecisionState {
+            object,
+            pose,
+            goal,
+            decision: 0,
+            previous: None,
+            pusher: None,
+            feasibility: None,
+            model: None,
+        }
+    }
 }
 
 impl DecisionState<'_> {
@@ -118,7 +146,7 @@ impl Selector for GreedySelector {
             if !exec.reachable(state, id) {
                 continue;
             }
-            let end = exec.lookahead(state.pose, state.goal, id)?;
+            let end = exec.lookahead_with(state.pose, state.goal, id, state.model)?;
             let cost = exec.error(&end, &state.goal);
             if best.is_none_or(|(c, _)| cost < c) {
                 best = Some((cost, id));

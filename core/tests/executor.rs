@@ -160,10 +160,19 @@ fn solver_failure_ends_the_round_without_panicking() {
     let e = exec
         .run_episode(start, Pose::default(), &mut FixedSelector(3), 0)
         .unwrap();
-    assert_eq!(e.end, EpisodeEnd::DecisionLimit);
     assert!(e.rounds.iter().all(|r| r.end == RoundEnd::SolverFailed && r.steps == 0));
     // The pusher halted: the object never moved.
     assert_eq!(e.final_pose, start.as_array());
+    // A round that did not move the object is not repeated from the same
+    // state: the fixed selector's second choice of point 3 ends the
+    // episode, saying why, after one round.
+    assert_eq!(e.end, EpisodeEnd::Aborted);
+    assert_eq!(e.rounds.len(), 1);
+    let why = e.abort_reason.unwrap();
+    assert!(
+        why.starts_with("fixed:3: selector: chose push point 3, which is not feasible now: a round from it did not move the object from (0.1000, 0.1000, 0.000)"),
+        "{why}"
+    );
 }
 
 #[test]

@@ -67,15 +67,7 @@ pub fn plan(
         }
         policy.choose(&pose, &goal)
     } else {
-        let state = DecisionState {
-            object,
-            pose,
-            goal,
-            decision: 0,
-            previous: None,
-            pusher: None,
-            feasibility: None,
-        };
+        let state = DecisionState::one_off(object, pose, goal);
         GreedySelector
             .select(&state, &exec)
             .map_err(|e| ApiError::failed_precondition("object", e))?

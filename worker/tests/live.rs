@@ -16,7 +16,7 @@ use switchpush_cell::msg::{
     PusherCommand, PusherState, Workspace,
 };
 use switchpush_cell::{CellKeys, ZenohOptions, decode, encode};
-use switchpush_core::executor::{EpisodeEnd, ExecConfig, ExecError, FixedSelector, RandomSelector};
+use switchpush_core::executor::{EpisodeEnd, ExecConfig, FixedSelector, RandomSelector};
 use switchpush_core::{Object, Pose};
 use switchpush_worker::live::{CellLink, LiveConfig, LiveError, run_live_episode};
 use zenoh::Wait;
@@ -537,14 +537,16 @@ fn infeasible_points_are_never_chosen_and_nothing_outside_the_workspace_is_sent(
             &mut RandomSelector::new(5),
             ExecConfig::default(),
         );
-        (fixed.err(), random.unwrap().episode)
+        (fixed.unwrap().episode, random.unwrap().episode)
     });
-    match fixed {
-        Some(LiveError::Exec(ExecError::Infeasible { id: 4, reason })) => {
-            assert!(reason.contains("outside the workspace"), "{reason}")
-        }
-        other => panic!("expected point 4 to be infeasible, got {other:?}"),
-    }
+    assert_eq!(fixed.end, EpisodeEnd::Aborted);
+    assert!(fixed.rounds.is_empty(), "{:?}", fixed.rounds);
+    let why = fixed.abort_reason.unwrap_or_default();
+    assert!(
+        why.starts_with("fixed:4: selector: chose push point 4, which is not feasible now: approach (")
+            && why.ends_with("is outside the workspace"),
+        "{why}"
+    );
     assert!(random.rounds.iter().all(|r| r.point != 4), "{:?}", random.rounds);
     assert!(!random.rounds.is_empty());
     let reason = random.abort_reason.unwrap_or_default();

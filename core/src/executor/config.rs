@@ -64,6 +64,15 @@ pub struct ExecConfig {
     /// The per-axis step bound of fine-positioning rounds (m).
     #[serde(default = "default_fine_step")]
     pub fine_step: f64,
+    /// Estimate h and μ_c from the pushes of each episode and use the
+    /// estimates, once trusted, in the MPC and the greedy look-ahead
+    /// ([`crate::estimate`]).
+    #[serde(default = "default_adapt")]
+    pub adapt: bool,
+}
+
+fn default_adapt() -> bool {
+    true
 }
 
 fn default_fine_radius() -> f64 {
@@ -103,6 +112,7 @@ impl Default for ExecConfig {
             settle_samples: default_settle_samples(),
             fine_radius: default_fine_radius(),
             fine_step: default_fine_step(),
+            adapt: default_adapt(),
         }
     }
 }

@@ -29,7 +29,9 @@ mod record;
 pub use config::{ExecConfig, Method};
 pub use record::{Episode, EpisodeEnd, Round, RoundEnd, SolveStats, TrajectoryPoint};
 
+use crate::estimate::{EstimatorConfig, ParamEstimator, PushObservation};
 use crate::feasibility::{self, Feasibility, FeasibilityInput, StallMemory};
+use crate::limit_surface::LimitSurface;
 use crate::geometry::{Pose, wrap_angle};
 use crate::mcr::Mcr;
 use crate::mpc::MpcController;
@@ -41,7 +43,7 @@ use nalgebra::{Point2, Vector2};
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
-pub use crate::selector::{DecisionState, FixedSelector, GreedySelector, RandomSelector, Selector};
+pub use crate::selector::{DecisionState, FixedSelector, GreedySelector, ModelParams, RandomSelector, Selector};
 
 /// Errors of the executor (configuration and set-up, never a solver hiccup:
 /// those end a round and are reported in it).
@@ -97,6 +99,8 @@ pub struct EpisodeRun<P: Plant = Simulator> {
     feasibility: Feasibility,
     /// The settled estimate of the last goal check, if it is current.
     settled: Option<Settled>,
+    /// The episode's on-line estimate of h and μ_c (`ExecConfig::adapt`).
+    estimator: Option<ParamEstimator>,
 }
 
 impl<P: Plant> EpisodeRun<P> {
@@ -158,7 +162,25 @@ impl<P: Plant> EpisodeRun<P> {
             previous,
             pusher: self.pusher_on_table(),
             feasibility: Some(&self.feasibility),
+            model: self.model(),
         }
+    }
+
+    /// The estimated model, once trusted: h once its posterior spread is
+    /// within 10 %, μ_c once a sliding push has been seen (docs/control.md).
+    pub fn model(&self) -> Option<ModelParams> {
+        let e = self.estimator.as_ref()?;
+        let h_ok = e.h_trusted(0.1);
+        let mu_ok = e.slides() > 0;
+        (h_ok || mu_ok).then(|| ModelParams {
+            h: if h_ok { e.h() } else { e.nominal_h() },
+            mu_c: if mu_ok { e.mu_c() } else { e.nominal_mu_c() },
+        })
+    }
+
+    /// The estimator, for inspection.
+    pub fn estimator(&self) -> Option<&ParamEstimator> {
+        self.estimator.as_ref()
     }
 
     /// Which points may be chosen for the next decision.
@@ -247,11 +269,21 @@ impl Executor {
     /// The pose one round from point `id` ends at under the nominal model,
     /// starting from `pose` with the pusher already at the point.
     pub fn lookahead(&self, pose: Pose, goal: Pose, id: u32) -> Result<Pose, ExecError> {
-        let nominal = SimConfig {
+        self.lookahead_with(pose, goal, id, None)
+    }
+
+    /// [`Executor::lookahead`] under `model` (an episode's estimate) instead
+    /// of the nominal h and μ_c.
+    pub fn lookahead_with(&self, pose: Pose, goal: Pose, id: u32, model: Option<ModelParams>) -> Result<Pose, ExecError> {
+        let mut nominal = SimConfig {
             noise: Default::default(),
             randomization: Default::default(),
             ..self.config.sim
         };
+        if let Some(m) = model {
+            nominal.h = Some(m.h);
+            nominal.mu_c = m.mu_c;
+        }
         let mut sim = Simulator::new(&self.object, nominal, 0)?;
         sim.reset_at_push_point(&self.object, pose, id)?;
         let mut run = self.open(sim, goal, false)?;
@@ -272,6 +304,10 @@ impl Executor {
     /// anywhere clear of it): a simulator, or a live cell.
     pub fn start_with<P: Plant>(&self, plant: P, goal: Pose, record: bool) -> Result<EpisodeRun<P>, ExecError> {
         let mut run = self.open(plant, goal, record)?;
+        if self.config.adapt {
+            let config = EstimatorConfig::default();
+            run.estimator = ParamEstimator::new(self.object.limit_surface(), self.config.sim.mu_c, config).ok();
+        }
         // Already there on the first sample: judge it settled, as always.
         if run.abort_reason.is_none() && self.at_goal(&run.measured, &run.goal) {
             self.settle(&mut run, Vector2::zeros());
@@ -307,6 +343,7 @@ impl Executor {
             stalls: StallMemory::default(),
             feasibility: Feasibility::all(&self.object),
             settled: None,
+            estimator: None,
         };
         Ok(run)
     }
@@ -398,6 +435,8 @@ impl Executor {
             let pp = *self.push_point(id)?;
             let retreat = run.measured.vec_to_world(-pp.normal) * self.config.approach_clearance;
             self.settle(run, retreat);
+            // The retreat is a repositioning move of the round.
+            round.relocation_distance += retreat.norm();
             if round.end == RoundEnd::Goal && !self.at_goal(&run.measured, &goal) {
                 round.end = RoundEnd::GoalNotSettled;
             }
@@ -474,11 +513,30 @@ impl Executor {
         selector: &mut dyn Selector,
     ) -> Result<Episode, ExecError> {
         while run.end.is_none() {
-            let state = run.decision_state(&self.object);
-            let id = selector.select(&state, self)?;
-            self.step(&mut run, id)?;
+            self.decide_and_step(&mut run, selector)?;
         }
         Ok(self.finish(run))
+    }
+
+    /// One decision and its round. A selector that chooses an infeasible
+    /// point (a fixed one) ends the episode aborted, saying so, rather than
+    /// failing it: the episode and its reason are kept.
+    pub fn decide_and_step<P: Plant>(
+        &self,
+        run: &mut EpisodeRun<P>,
+        selector: &mut dyn Selector,
+    ) -> Result<(), ExecError> {
+        let state = run.decision_state(&self.object);
+        let id = selector.select(&state, self)?;
+        match self.step(run, id) {
+            Ok(_) => Ok(()),
+            Err(e @ ExecError::Infeasible { .. }) => {
+                run.abort(format!("{}: {e}", selector.name()));
+                run.end = Some(EpisodeEnd::Aborted);
+                Ok(())
+            }
+            Err(e) => Err(e),
+        }
     }
 
     /// Relocates the pusher to point `id`, then pushes from it.
@@ -647,6 +705,11 @@ impl Executor {
         let c = pp.position - self.object.com();
         let mut mpc_config = self.config.mpc;
         mpc_config.mu_c = self.config.sim.mu_c;
+        let mut surface = self.object.limit_surface();
+        if let Some(m) = run.model() {
+            mpc_config.mu_c = m.mu_c;
+            surface = LimitSurface::with_h(m.h);
+        }
         // Fine positioning: a round that starts close to the goal pushes in
         // short steps, and judges progress on a scale of the tolerance.
         let fine = self.error(&measured, &goal) < self.config.fine_radius;
@@ -656,7 +719,7 @@ impl Executor {
             mpc_config.u_max = [mpc_config.u_max[0].min(step), mpc_config.u_max[1].min(step)];
             stall_progress = stall_progress.min(self.config.goal_position / 4.0);
         }
-        let mut mpc = match MpcController::new(mpc_config, c, pp.normal, self.object.limit_surface()) {
+        let mut mpc = match MpcController::new(mpc_config, c, pp.normal, surface) {
             Ok(m) => m,
             Err(_) => return Ok((0, RoundEnd::SolverFailed, 0.0, None)),
         };
@@ -685,6 +748,7 @@ impl Executor {
             if !run.plant.workspace().contains(to.x, to.y) {
                 return Ok((step, RoundEnd::WorkspaceLimit, pushed, Some(mcr)));
             }
+            let (pose_before, pusher_before) = (measured, run.plant.pusher());
             if let Err(e) = run.plant.push(d, self.config.pusher_speed) {
                 run.abort(aborted(e)?);
                 return Ok((step, RoundEnd::Aborted, pushed, Some(mcr)));
@@ -702,6 +766,17 @@ impl Executor {
                 }
             };
             run.measured = measured;
+            if let Some(est) = run.estimator.as_mut() {
+                est.observe(&PushObservation {
+                    contact_body: c,
+                    normal_body: pp.normal,
+                    pose_before,
+                    pose_after: measured,
+                    pusher_before,
+                    pusher_after: run.plant.pusher(),
+                    com_body: self.object.com(),
+                });
+            }
             if run.plant.out_of_workspace() {
                 return Ok((step + 1, RoundEnd::OutOfWorkspace, pushed, Some(mcr)));
             }

@@ -201,14 +201,8 @@ pub fn run_live_episode(
         if run.end().is_some() {
             break Ok(());
         }
-        let state = run.decision_state(exec.object());
-        match selector.select(&state, &exec) {
-            Ok(id) => {
-                if let Err(e) = exec.step(&mut run, id) {
-                    break Err(e);
-                }
-            }
-            Err(e) => break Err(e),
+        if let Err(e) = exec.decide_and_step(&mut run, selector) {
+            break Err(e);
         }
     };
     let (episode, plant) = exec.finish_into(run);
