@@ -335,12 +335,17 @@ impl Client {
         self.submit(pb::submit_task_request::Spec::Train(spec), None).await
     }
 
-    /// Submits an evaluation task.
+    /// Submits an evaluation task. `spec.goal_position_tolerance` (m,
+    /// 0.002 to 0.1) and `spec.goal_angle_tolerance` (rad, 0.5° to 0.5) set
+    /// the episodes' success test; 0 keeps the paper's 0.015 m / 0.0436 rad.
+    /// The server refuses others, naming the field, and stores the values
+    /// used.
     pub async fn submit_evaluate(&self, spec: pb::EvaluateSpec) -> Result<pb::Task, SdkError> {
         self.submit(pb::submit_task_request::Spec::Evaluate(spec), None).await
     }
 
-    /// Submits a live-episode task (run by a cell executor).
+    /// Submits a live-episode task (run by a cell executor), with goal
+    /// tolerances as [`Client::submit_evaluate`]'s.
     pub async fn submit_live_episode(&self, spec: pb::LiveEpisodeSpec) -> Result<pb::Task, SdkError> {
         self.submit(pb::submit_task_request::Spec::LiveEpisode(spec), None)
             .await

@@ -48,87 +48,15 @@ fn check_json_object(field: &str, s: &str) -> Result<(), ApiError> {
     }
 }
 
+/// A spec's goal tolerances, checked ([`crate::tolerance::resolve`]) and
+/// with 0 replaced by the default, so the stored spec says what was used.
+fn tolerances(prefix: &str, position: f64, angle: f64) -> Result<(f64, f64), ApiError> {
+    crate::tolerance::resolve(prefix, position, angle).map_err(|e| ApiError::invalid(e.field, e.message))
+}
+
 /// Resolves once the shutdown flag is true (or its sender is gone).
 pub(crate) async fn stopped(rx: &mut watch::Receiver<bool>) {
     let _ = rx.wait_for(|s| *s).await;
-}
-
-/// Most points an uploaded trajectory may have.
-pub const MAX_TRAJECTORY_POINTS: usize = 200_000;
-
-/// A trajectory point as uploaded (core's `TrajectoryPoint` as JSON).
-/// Other keys of a point are dropped.
-#[derive(Debug, Clone, Copy, serde::Deserialize, serde::Serialize)]
-struct UploadedPoint {
-    t: f64,
-    pose: [f64; 3],
-    pusher: [f64; 2],
-    round: u32,
-}
-
-/// The stored trajectory document: `{"trajectory": [...], "rounds": [...]}`.
-#[derive(Debug, Default, serde::Deserialize)]
-#[serde(default)]
-struct StoredTrajectory {
-    trajectory: Vec<UploadedPoint>,
-    rounds: serde_json::Value,
-}
-
-/// The API's view of a stored episode; a listed record (no
-/// `trajectory_json`) has no rounds and no trajectory.
-fn episode_out(r: &EpisodeRecord) -> Result<Episode, ApiError> {
-    let (rounds_json, trajectory) = if r.trajectory_json.is_empty() {
-        (String::new(), Vec::new())
-    } else {
-        let stored: StoredTrajectory = serde_json::from_str(&r.trajectory_json).map_err(|e| {
-            ApiError::from(StoreError::Corrupt {
-                what: "episode trajectory",
-                message: format!("episode {}: {e}", r.id),
-            })
-        })?;
-        let rounds = match stored.rounds {
-            serde_json::Value::Null => "[]".to_string(),
-            v => v.to_string(),
-        };
-        let points = stored
-            .trajectory
-            .iter()
-            .map(|p| TrajectoryPoint {
-                t: p.t,
-                pose: Pose {
-                    x: p.pose[0],
-                    y: p.pose[1],
-                    theta: p.pose[2],
-                },
-                pusher: Vec2 {
-                    x: p.pusher[0],
-                    y: p.pusher[1],
-                },
-                round: p.round,
-            })
-            .collect();
-        (rounds, points)
-    };
-    Ok(Episode {
-        id: r.id.clone(),
-        task_id: r.task_id.clone(),
-        object: r.object.clone(),
-        object_version: r.object_version,
-        live: r.live,
-        cell_id: r.cell_id.clone(),
-        success: r.success,
-        abort_reason: r.abort_reason.clone(),
-        metrics_json: r.metrics_json.clone(),
-        rounds_json,
-        // Rows stored before the count had a column have 0 there.
-        trajectory_points: if r.trajectory_json.is_empty() {
-            r.trajectory_points
-        } else {
-            trajectory.len() as u32
-        },
-        trajectory,
-        created_unix_ms: r.created_unix_ms,
-    })
 }
 
 impl Api {
@@ -431,6 +359,8 @@ impl Api {
                     format!("must be at most {MAX_EPISODES}, got {}", s.episodes),
                 ));
             }
+            (s.goal_position_tolerance, s.goal_angle_tolerance) =
+                tolerances("evaluate.", s.goal_position_tolerance, s.goal_angle_tolerance)?;
             return Ok(TaskSpec::Evaluate(s));
         }
         let Some(s) = &req.live_episode else {
@@ -457,6 +387,8 @@ impl Api {
         if ![goal.x, goal.y, goal.theta].iter().all(|v| v.is_finite()) {
             return Err(ApiError::invalid("live_episode.goal", "must be finite"));
         }
+        (s.goal_position_tolerance, s.goal_angle_tolerance) =
+            tolerances("live_episode.", s.goal_position_tolerance, s.goal_angle_tolerance)?;
         if !s.model.is_empty() {
             s.model = self.spec_model("live_episode.model", &s.object, &s.model).await?;
         }
@@ -675,103 +607,10 @@ impl Api {
     }
 
     /// Stores an episode (`switchpush episode --json` output) of the lease's
-    /// task: the trajectory (checked point by point) and the rounds apart,
-    /// the rest as metrics.
+    /// task ([`crate::episodes::new_episode`] checks it).
     pub async fn upload_episode(&self, lease_id: &str, up: &UploadEpisode) -> Result<EpisodeRecord, ApiError> {
         let task = self.store.lease_task(lease_id).await?;
-        let value: serde_json::Value = serde_json::from_str(&up.episode_json)
-            .map_err(|e| ApiError::invalid("episode_json", format!("not valid JSON: {e}")))?;
-        let serde_json::Value::Object(mut map) = value else {
-            return Err(ApiError::invalid("episode_json", "must be a JSON object"));
-        };
-        let success = map
-            .get("success")
-            .and_then(|v| v.as_bool())
-            .ok_or_else(|| ApiError::invalid("episode_json.success", "required, a boolean"))?;
-        let trajectory = match map.remove("trajectory") {
-            None | Some(serde_json::Value::Null) => Vec::new(),
-            Some(serde_json::Value::Array(points)) => points,
-            Some(_) => return Err(ApiError::invalid("episode_json.trajectory", "must be an array")),
-        };
-        if trajectory.len() > MAX_TRAJECTORY_POINTS {
-            return Err(ApiError::invalid(
-                "episode_json.trajectory",
-                format!(
-                    "{} points is more than the {MAX_TRAJECTORY_POINTS} allowed",
-                    trajectory.len()
-                ),
-            ));
-        }
-        let mut points = Vec::with_capacity(trajectory.len());
-        for (i, p) in trajectory.into_iter().enumerate() {
-            let p: UploadedPoint = serde_json::from_value(p).map_err(|e| {
-                ApiError::invalid(
-                    format!("episode_json.trajectory[{i}]"),
-                    format!("expected {{\"t\", \"pose\": [x, y, theta], \"pusher\": [x, y], \"round\"}}: {e}"),
-                )
-            })?;
-            if !(p.t.is_finite() && p.pose.iter().chain(&p.pusher).all(|v| v.is_finite())) {
-                return Err(ApiError::invalid(
-                    format!("episode_json.trajectory[{i}]"),
-                    "values must be finite",
-                ));
-            }
-            points.push(p);
-        }
-        let rounds = match map.remove("rounds") {
-            None | Some(serde_json::Value::Null) => Vec::new(),
-            Some(serde_json::Value::Array(r)) => r,
-            Some(_) => return Err(ApiError::invalid("episode_json.rounds", "must be an array")),
-        };
-        let live_cell = task.live_episode.as_ref().map(|s| s.cell_id.as_str());
-        let cell_id = if !up.live {
-            if !up.cell_id.is_empty() {
-                return Err(ApiError::invalid("cell_id", "only a live episode has a cell"));
-            }
-            String::new()
-        } else if up.cell_id.is_empty() {
-            live_cell.unwrap_or_default().to_string()
-        } else if !valid_name(&up.cell_id) {
-            return Err(ApiError::invalid(
-                "cell_id",
-                format!(
-                    "must be 1 to 64 characters of letters, digits, '-', '_' or '.', got {:?}",
-                    up.cell_id
-                ),
-            ));
-        } else if live_cell.is_some_and(|c| c != up.cell_id) {
-            return Err(ApiError::invalid(
-                "cell_id",
-                format!(
-                    "task {} runs on cell {:?}, not {:?}",
-                    task.id,
-                    live_cell.unwrap_or_default(),
-                    up.cell_id
-                ),
-            ));
-        } else {
-            up.cell_id.clone()
-        };
-        if up.abort_reason.len() > 1024 {
-            return Err(ApiError::invalid("abort_reason", "must be at most 1024 bytes"));
-        }
-        if !up.abort_reason.is_empty() && success {
-            return Err(ApiError::invalid(
-                "abort_reason",
-                "an aborted episode cannot be a success (episode_json.success is true)",
-            ));
-        }
-        let trajectory_points = points.len() as u32;
-        let new = NewEpisode {
-            task_id: task.id,
-            live: up.live,
-            cell_id,
-            success,
-            abort_reason: up.abort_reason.clone(),
-            metrics_json: serde_json::Value::Object(map).to_string(),
-            trajectory_json: serde_json::json!({ "trajectory": points, "rounds": rounds }).to_string(),
-            trajectory_points,
-        };
+        let new = crate::episodes::new_episode(task, up)?;
         Ok(self.store.insert_episode(&new).await?)
     }
 
@@ -786,7 +625,7 @@ impl Api {
             .store
             .list_episodes(&req.task_id, req.page_size, &req.page_token)
             .await?;
-        let episodes = records.iter().map(episode_out).collect::<Result<Vec<_>, _>>()?;
+        let episodes = records.iter().map(crate::episodes::episode_out).collect::<Result<Vec<_>, _>>()?;
         Ok(EpisodePage {
             episodes,
             next_page_token,
@@ -798,7 +637,7 @@ impl Api {
         if id.is_empty() {
             return Err(ApiError::invalid("id", "required"));
         }
-        episode_out(&self.store.episode(id).await?)
+        crate::episodes::episode_out(&self.store.episode(id).await?)
     }
 
     pub async fn list_workers(&self) -> Result<WorkerList, ApiError> {

@@ -231,6 +231,8 @@ pub fn evaluate(s: &t::EvaluateSpec) -> pb::EvaluateSpec {
         method: method(s.method),
         episodes: s.episodes,
         seed: s.seed,
+        goal_position_tolerance: s.goal_position_tolerance,
+        goal_angle_tolerance: s.goal_angle_tolerance,
     }
 }
 
@@ -243,6 +245,8 @@ pub fn evaluate_in(s: &pb::EvaluateSpec) -> Result<t::EvaluateSpec, ApiError> {
         method: method_in("evaluate.method", s.method)?,
         episodes: s.episodes,
         seed: s.seed,
+        goal_position_tolerance: s.goal_position_tolerance,
+        goal_angle_tolerance: s.goal_angle_tolerance,
     })
 }
 
@@ -253,6 +257,8 @@ pub fn live(s: &t::LiveEpisodeSpec) -> pb::LiveEpisodeSpec {
         object_version: s.object_version,
         goal: s.goal.map(pose),
         model: s.model.clone(),
+        goal_position_tolerance: s.goal_position_tolerance,
+        goal_angle_tolerance: s.goal_angle_tolerance,
     }
 }
 
@@ -263,6 +269,8 @@ pub fn live_in(s: &pb::LiveEpisodeSpec) -> t::LiveEpisodeSpec {
         object_version: s.object_version,
         goal: s.goal.as_ref().map(pose_in),
         model: s.model.clone(),
+        goal_position_tolerance: s.goal_position_tolerance,
+        goal_angle_tolerance: s.goal_angle_tolerance,
     }
 }
 

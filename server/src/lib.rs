@@ -7,10 +7,12 @@
 //!
 //! - [`server`]: [`ServerConfig`] and [`serve`], the entry point.
 //! - [`store`]: the SQLite store, its leases and the reaper's query.
-//! - [`api`]: the service layer both APIs call.
+//! - [`api`]: the service layer both APIs call; [`episodes`]: uploaded and
+//!   stored episodes.
 //! - [`grpc`], [`rest`]: the two front ends.
 //! - [`auth`]: tokens and roles.
 //! - [`plan`]: the Plan call over `switchpush_core`.
+//! - [`tolerance`]: the goal tolerances a task may ask for (shared with the CLI).
 //! - [`types`], [`convert`]: the shared data types and their proto mapping.
 //! - [`error`]: request errors (gRPC status / JSON) and start-up errors.
 //!
@@ -26,12 +28,14 @@
 pub mod api;
 pub mod auth;
 pub mod convert;
+pub mod episodes;
 pub mod error;
 pub mod grpc;
 pub mod plan;
 pub mod rest;
 pub mod server;
 pub mod store;
+pub mod tolerance;
 pub mod types;
 
 pub use error::{ApiError, ServerError};

@@ -232,6 +232,12 @@ pub struct EvaluateSpec {
     pub method: Method,
     pub episodes: u32,
     pub seed: u64,
+    /// Position tolerance of the success test (m), 0.002 to 0.1; 0 (or
+    /// absent) for the paper's 0.015. Stored as used.
+    pub goal_position_tolerance: f64,
+    /// Angle tolerance of the success test (rad), 0.0087266 (0.5°) to 0.5;
+    /// 0 (or absent) for the paper's 0.0436. Stored as used.
+    pub goal_angle_tolerance: f64,
 }
 
 /// `LiveEpisodeSpec`.
@@ -243,6 +249,10 @@ pub struct LiveEpisodeSpec {
     pub object_version: u32,
     pub goal: Option<Pose>,
     pub model: String,
+    /// Position tolerance of the success test (m), as `EvaluateSpec`'s.
+    pub goal_position_tolerance: f64,
+    /// Angle tolerance of the success test (rad), as `EvaluateSpec`'s.
+    pub goal_angle_tolerance: f64,
 }
 
 /// The `spec` oneof of a task: JSON `{"train": {...}}` etc.

@@ -157,6 +157,10 @@ enum SubmitSpec {
         episodes: u32,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Goal tolerances POS,ANGLE_DEG (m, degrees; e.g. 0.002,0.5)
+        /// [default: the paper's 0.015,2.5].
+        #[arg(long, value_name = "POS,ANGLE_DEG", value_parser = super::common::tolerance)]
+        tolerance: Option<super::common::Tolerance>,
         /// Wait and print the task's events until it ends.
         #[arg(long)]
         watch: bool,
@@ -176,10 +180,20 @@ enum SubmitSpec {
         /// Model version id or alias (e.g. production); none: the greedy selector.
         #[arg(long)]
         model: Option<String>,
+        /// Goal tolerances POS,ANGLE_DEG (m, degrees; e.g. 0.002,0.5)
+        /// [default: the paper's 0.015,2.5].
+        #[arg(long, value_name = "POS,ANGLE_DEG", value_parser = super::common::tolerance)]
+        tolerance: Option<super::common::Tolerance>,
         /// Wait and print the task's events until it ends.
         #[arg(long)]
         watch: bool,
     },
+}
+
+/// A spec's (position m, angle rad) tolerance fields: 0, 0 (the server's
+/// defaults) without `--tolerance`.
+fn tolerance_fields(t: Option<super::common::Tolerance>) -> (f64, f64) {
+    t.map_or((0.0, 0.0), |t| (t.position, t.angle))
 }
 
 fn state_name(s: i32) -> String {
@@ -352,8 +366,10 @@ pub fn tasks(a: TasksArgs) -> Result<()> {
                         method,
                         episodes,
                         seed,
+                        tolerance,
                         watch,
                     } => {
+                        let (goal_position_tolerance, goal_angle_tolerance) = tolerance_fields(tolerance);
                         let spec = pb::EvaluateSpec {
                             object,
                             object_version,
@@ -362,6 +378,8 @@ pub fn tasks(a: TasksArgs) -> Result<()> {
                             method: method.map_or(0, MethodArg::proto),
                             episodes,
                             seed,
+                            goal_position_tolerance,
+                            goal_angle_tolerance,
                         };
                         (c.submit_evaluate(spec).await?, watch)
                     }
@@ -371,8 +389,10 @@ pub fn tasks(a: TasksArgs) -> Result<()> {
                         object_version,
                         to,
                         model,
+                        tolerance,
                         watch,
                     } => {
+                        let (goal_position_tolerance, goal_angle_tolerance) = tolerance_fields(tolerance);
                         let spec = pb::LiveEpisodeSpec {
                             cell_id: cell,
                             object,
@@ -383,6 +403,8 @@ pub fn tasks(a: TasksArgs) -> Result<()> {
                                 theta: to.theta,
                             }),
                             model: model.unwrap_or_default(),
+                            goal_position_tolerance,
+                            goal_angle_tolerance,
                         };
                         (c.submit_live_episode(spec).await?, watch)
                     }

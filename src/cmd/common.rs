@@ -1,4 +1,9 @@
 //! Arguments and wiring shared by the subcommands that run episodes.
+//!
+//! Goal tolerances (`--tolerance POS,ANGLE_DEG`, [`ToleranceArgs`]) are
+//! checked by the same function the server checks a task's with
+//! (`switchpush_server::tolerance::resolve`), so the CLI and the API accept
+//! exactly the same values.
 
 use anyhow::{Result, bail};
 use clap::{Args, ValueEnum};
@@ -126,5 +131,125 @@ fn method_name(m: Method) -> &'static str {
     match m {
         Method::SpMpc => "sp-mpc",
         Method::SpPp => "sp-pp",
+    }
+}
+
+/// Goal tolerances of the success test, as `--tolerance` gives them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tolerance {
+    /// Position tolerance (m).
+    pub position: f64,
+    /// Angle tolerance (rad).
+    pub angle: f64,
+}
+
+/// Parses `POS,ANGLE_DEG` (metres, degrees), checked against the bounds a
+/// task's tolerances must keep (0.002 to 0.1 m, 0.5° to 0.5 rad).
+pub fn tolerance(s: &str) -> Result<Tolerance, String> {
+    use switchpush_server::tolerance as tol;
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [pos, deg] = parts.as_slice() else {
+        return Err(format!(
+            "expected POS,ANGLE_DEG (metres, degrees; e.g. 0.002,0.5), got {} value(s)",
+            parts.len()
+        ));
+    };
+    let num = |p: &str| -> Result<f64, String> {
+        p.parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("{p:?} is not a finite number (expected POS,ANGLE_DEG)"))
+    };
+    let (position, deg) = (num(pos)?, num(deg)?);
+    let angle = deg.to_radians();
+    // 0 would mean "the default" to the API; on the command line leave the
+    // flag out instead.
+    let bad_position = || {
+        format!(
+            "position {position} m must be {} to {} m",
+            tol::MIN_POSITION,
+            tol::MAX_POSITION
+        )
+    };
+    let bad_angle = || {
+        format!(
+            "angle {deg}° must be {:.1}° to {:.2}° ({} rad)",
+            tol::MIN_ANGLE.to_degrees(),
+            tol::MAX_ANGLE.to_degrees(),
+            tol::MAX_ANGLE
+        )
+    };
+    if position == 0.0 {
+        return Err(bad_position());
+    }
+    if angle == 0.0 {
+        return Err(bad_angle());
+    }
+    match tol::resolve("", position, angle) {
+        Ok((position, angle)) => Ok(Tolerance { position, angle }),
+        Err(e) if e.field == "goal_position_tolerance" => Err(bad_position()),
+        Err(_) => Err(bad_angle()),
+    }
+}
+
+/// `--tolerance`, for the commands that judge an episode's success.
+#[derive(Args, Clone, Debug, Default)]
+pub struct ToleranceArgs {
+    /// Goal tolerances: position (m, 0.002 to 0.1) and angle (degrees, 0.5
+    /// to 28.6), e.g. 0.002,0.5 [default: the paper's 0.015,2.5].
+    #[arg(long, value_name = "POS,ANGLE_DEG", value_parser = tolerance)]
+    tolerance: Option<Tolerance>,
+}
+
+impl ToleranceArgs {
+    /// Sets the tolerances given (if any) into `config`.
+    pub fn apply(&self, config: &mut ExecConfig) {
+        if let Some(t) = self.tolerance {
+            config.goal_position = t.position;
+            config.goal_angle = t.angle;
+        }
+    }
+}
+
+/// The tolerances an episode was judged with, as the JSON outputs say
+/// them (as the worker's stored episodes).
+pub fn tolerance_json(config: &ExecConfig) -> serde_json::Value {
+    serde_json::json!({"position": config.goal_position, "angle": config.goal_angle})
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tolerances_parse_in_metres_and_degrees_within_the_servers_bounds() {
+        let t = tolerance("0.002,0.5").unwrap();
+        assert_eq!(t.position, 0.002);
+        assert!((t.angle - 0.5_f64.to_radians()).abs() < 1e-15);
+        assert!(tolerance(" 0.1 , 28.6 ").is_ok());
+        for (bad, want) in [
+            ("0.001,1", "position 0.001 m must be 0.002 to 0.1 m"),
+            ("0.2,1", "position 0.2 m must be"),
+            ("0,1", "position 0 m"),
+            ("0.01,0.4", "angle 0.4° must be 0.5°"),
+            ("0.01,30", "angle 30° must be"),
+            ("0.01", "expected POS,ANGLE_DEG"),
+            ("0.01,x", "\"x\" is not a finite number"),
+            ("0.01,inf", "is not a finite number"),
+        ] {
+            let e = tolerance(bad).unwrap_err();
+            assert!(e.contains(want), "{bad}: {e}");
+        }
+        let mut c = ExecConfig::default();
+        ToleranceArgs::default().apply(&mut c);
+        assert_eq!((c.goal_position, c.goal_angle), (0.015, 0.0436));
+        ToleranceArgs {
+            tolerance: Some(Tolerance {
+                position: 0.003,
+                angle: 0.02,
+            }),
+        }
+        .apply(&mut c);
+        assert_eq!((c.goal_position, c.goal_angle), (0.003, 0.02));
     }
 }

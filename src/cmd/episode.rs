@@ -1,6 +1,10 @@
 //! `switchpush episode`: one simulated switching-push episode.
+//!
+//! The JSON says how the episode ended (`end`) and, for every end but a
+//! success, why (`reason`; an abort also `abort_reason`), and the goal
+//! tolerances it was judged with (`tolerance`, set by `--tolerance`).
 
-use super::common::{ExecArgs, load_policy, selector};
+use super::common::{ExecArgs, ToleranceArgs, load_policy, selector, tolerance_json};
 use crate::args;
 use anyhow::Result;
 use clap::Args;
@@ -31,6 +35,8 @@ pub struct EpisodeArgs {
     model: Option<PathBuf>,
     #[command(flatten)]
     exec: ExecArgs,
+    #[command(flatten)]
+    tolerance: ToleranceArgs,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -44,7 +50,9 @@ pub struct EpisodeArgs {
 
 pub fn run(a: EpisodeArgs) -> Result<()> {
     let object = args::load_object(&a.object)?;
-    let config = a.exec.config()?;
+    let mut config = a.exec.config()?;
+    a.tolerance.apply(&mut config);
+    config.validate()?;
     let mut sel: Box<dyn switchpush_core::executor::Selector> = match &a.model {
         Some(path) => Box::new(load_policy(path, &object, config.method)?),
         None => selector(&a.selector, &object, a.seed)?,
@@ -62,14 +70,18 @@ pub fn run(a: EpisodeArgs) -> Result<()> {
         }
     }
     if a.json {
-        println!("{}", serde_json::to_string(&episode_json(&episode, !a.no_trajectory))?);
+        let mut v = episode_json(&episode, !a.no_trajectory);
+        v["tolerance"] = tolerance_json(&config);
+        println!("{}", serde_json::to_string(&v)?);
     } else {
         print_summary(&episode);
     }
     Ok(())
 }
 
-/// The episode as `switchpush episode --json` prints it.
+/// The episode as `switchpush episode --json` prints it, with `end`,
+/// `reason` and `abort_reason` as [`switchpush_worker::reasons::annotate`]
+/// writes them.
 pub fn episode_json(e: &Episode, trajectory: bool) -> serde_json::Value {
     let mut v = json!({
         "success": e.success,
@@ -96,6 +108,7 @@ pub fn episode_json(e: &Episode, trajectory: bool) -> serde_json::Value {
     if trajectory {
         v["trajectory"] = json!(e.trajectory);
     }
+    switchpush_worker::reasons::annotate(&mut v, e);
     v
 }
 
@@ -126,4 +139,7 @@ fn print_summary(e: &Episode) {
         "  final pose ({:.4}, {:.4}, {:.4})",
         e.final_pose[0], e.final_pose[1], e.final_pose[2]
     );
+    if let Some(reason) = switchpush_worker::reasons::end_reason(e) {
+        println!("  {reason}");
+    }
 }

@@ -1,8 +1,11 @@
 //! `switchpush live`: one live episode on a lab cell over zenoh, without the
-//! server. Prints what `switchpush episode` prints, plus the cell and the
-//! control loop's latency.
+//! server. Prints what `switchpush episode` prints (with `end`, `reason`
+//! and, for an abort, a never-empty `abort_reason`, and the `tolerance` of
+//! `--tolerance`), plus the cell and the control loop's latency. Logs go to
+//! stderr (`RUST_LOG`, default `warn`): every abort is a `WARN` line with
+//! its reason.
 
-use super::common::{ExecArgs, model_or_selector};
+use super::common::{ExecArgs, ToleranceArgs, model_or_selector, tolerance_json};
 use super::episode::episode_json;
 use crate::args;
 use anyhow::{Context, Result};
@@ -74,6 +77,8 @@ pub struct LiveArgs {
     connect_timeout_ms: u64,
     #[command(flatten)]
     exec: ExecArgs,
+    #[command(flatten)]
+    tolerance: ToleranceArgs,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -83,8 +88,11 @@ pub struct LiveArgs {
 }
 
 pub fn run(a: LiveArgs) -> Result<()> {
+    super::serve::init_tracing_or("warn");
     let object = args::load_object(&a.object)?;
-    let config = a.exec.config()?;
+    let mut config = a.exec.config()?;
+    a.tolerance.apply(&mut config);
+    config.validate()?;
     let mut sel: Box<dyn Selector> = model_or_selector(
         a.model.as_deref(),
         a.selector.as_deref(),
@@ -103,8 +111,10 @@ pub fn run(a: LiveArgs) -> Result<()> {
     let mut link = CellLink::open(&session, &a.cell, live).with_context(|| format!("opening cell {}", a.cell))?;
     let result = run_live_episode(&mut link, &object, a.to, sel.as_mut(), config)?;
     let e = &result.episode;
+    switchpush_worker::reasons::log_end(&format!("live episode on cell {}", a.cell), e);
     if a.json {
         let mut v = episode_json(e, !a.no_trajectory);
+        v["tolerance"] = tolerance_json(&config);
         v["live"] = serde_json::json!({
             "cell": result.cell.cell_id,
             "latency_us": result.latency,
@@ -124,8 +134,10 @@ pub fn run(a: LiveArgs) -> Result<()> {
             result.latency.p50_us,
             result.latency.p99_us,
         );
-        if let Some(reason) = &e.abort_reason {
+        if let Some(reason) = switchpush_worker::reasons::abort_reason(e) {
             println!("  aborted: {reason}");
+        } else if let Some(reason) = switchpush_worker::reasons::end_reason(e) {
+            println!("  {reason}");
         }
     }
     Ok(())

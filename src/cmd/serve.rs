@@ -287,13 +287,19 @@ pub fn settings(a: &ServeArgs, env: Env) -> Result<ServeSettings> {
 /// Logs of the server and the worker on stderr: `RUST_LOG` sets the
 /// filter (e.g. `debug`, `switchpush_server=debug,info`); `info` without it.
 pub fn init_tracing() {
+    init_tracing_or("info");
+}
+
+/// Logs on stderr: `RUST_LOG` sets the filter, `default` without it (or
+/// when it does not parse).
+pub fn init_tracing_or(default: &str) {
     use tracing_subscriber::EnvFilter;
     let filter = match std::env::var("RUST_LOG") {
         Ok(v) if !v.trim().is_empty() => EnvFilter::try_new(&v).unwrap_or_else(|e| {
-            eprintln!("warning: RUST_LOG={v:?}: {e}; logging at info");
-            EnvFilter::new("info")
+            eprintln!("warning: RUST_LOG={v:?}: {e}; logging at {default}");
+            EnvFilter::new(default)
         }),
-        _ => EnvFilter::new("info"),
+        _ => EnvFilter::new(default),
     };
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
@@ -348,7 +354,8 @@ async fn serve(s: ServeSettings) -> Result<()> {
         w.lease_seconds = s.lease_seconds;
         w.heartbeat = Duration::from_secs(5).min(Duration::from_secs(s.lease_seconds.into()) / 3);
         // A single-machine install runs live episodes too, on cells that
-        // listen on tcp/127.0.0.1:7447 (e.g. `switchpush cell-sim`).
+        // listen on tcp/127.0.0.1:7447 (e.g. `switchpush cell-sim`), on a
+        // live slot of their own (training never takes it).
         w.live_episodes = true;
         w
     });
@@ -367,7 +374,10 @@ async fn serve(s: ServeSettings) -> Result<()> {
         println!("warning: no client and/or worker tokens configured: running without authentication (loopback only)");
     }
     let mut worker = worker_config.map(|w| {
-        println!("embedded worker: {} slot(s)", w.slots);
+        println!(
+            "embedded worker: {} training slot(s), {} live slot(s)",
+            w.slots, w.live_slots
+        );
         tokio::spawn(switchpush_worker::run(w, wait(stop_rx.clone())))
     });
     println!("press Ctrl-C to stop");

@@ -24,9 +24,13 @@ pub struct WorkerArgs {
     /// needs: objects and models are read through the worker API.
     #[arg(long)]
     token: Option<String>,
-    /// Concurrent tasks [default: 1].
+    /// Training slots: concurrent training and evaluation tasks [default: 1].
     #[arg(long)]
     slots: Option<usize>,
+    /// Live slots, each leasing only live-episode tasks (so training never
+    /// takes their room); implies --live [default: 1 with --live].
+    #[arg(long = "live-slots")]
+    live_slots: Option<usize>,
     /// This worker's name [default: worker-<pid>].
     #[arg(long)]
     id: Option<String>,
@@ -48,8 +52,9 @@ pub struct WorkerArgs {
     zenoh: super::live::ZenohArgs,
 }
 
-const WORKER_KEYS: [&str; 10] = [
+const WORKER_KEYS: [&str; 11] = [
     "live_episodes",
+    "live_slots",
     "zenoh_connect",
     "server",
     "token",
@@ -81,6 +86,7 @@ pub fn settings(a: &WorkerArgs, env: Env) -> Result<switchpush_worker::WorkerCon
     let f_work_dir: Option<PathBuf> = get(&mut file, "work_dir")?;
     let f_eval: Option<usize> = get(&mut file, "eval_episodes")?;
     let f_live: Option<bool> = get(&mut file, "live_episodes")?;
+    let f_live_slots: Option<usize> = get(&mut file, "live_slots")?;
     let f_connect: Option<Vec<String>> = get(&mut file, "zenoh_connect")?;
     if let Some(f) = file {
         f.finish(&WORKER_KEYS)?;
@@ -110,7 +116,15 @@ pub fn settings(a: &WorkerArgs, env: Env) -> Result<switchpush_worker::WorkerCon
     if let Some(n) = f_eval {
         c.eval_episodes = n;
     }
-    c.live_episodes = a.live || f_live.unwrap_or(false);
+    c.live_episodes = a.live || a.live_slots.is_some() || f_live.unwrap_or(false);
+    c.live_slots = a.live_slots.or(f_live_slots).unwrap_or(1);
+    if c.live_episodes && !(1..=switchpush_worker::MAX_LIVE_SLOTS).contains(&c.live_slots) {
+        bail!(
+            "live_slots (--live-slots): must be 1 to {}, got {}",
+            switchpush_worker::MAX_LIVE_SLOTS,
+            c.live_slots
+        );
+    }
     let mut zenoh = a.zenoh.clone();
     if zenoh.connect.is_empty()
         && let Some(connect) = f_connect
@@ -150,12 +164,16 @@ pub fn run(a: WorkerArgs) -> Result<()> {
         .build()
         .context("starting the async runtime")?;
     let live = if c.live_episodes {
-        format!("; live episodes on zenoh {}", c.zenoh.connect.join(", "))
+        format!(
+            "; {} live slot(s), cells on zenoh {}",
+            c.live_slots,
+            c.zenoh.connect.join(", ")
+        )
     } else {
         String::new()
     };
     println!(
-        "worker {} of {}: {} slot(s){live}; Ctrl-C stops",
+        "worker {} of {}: {} training slot(s){live}; Ctrl-C stops",
         c.worker_id, c.server, c.slots
     );
     rt.block_on(switchpush_worker::run(c, async {
@@ -238,6 +256,28 @@ heartbeat_seconds = 2.5
         assert_eq!(c.token, None);
         assert_eq!((c.slots, c.lease_seconds), (1, 30));
         assert_eq!(c.heartbeat, Duration::from_secs(5));
+        let _ = std::fs::remove_dir_all(p.parent().unwrap());
+    }
+
+    #[test]
+    fn live_slots_come_from_the_flag_or_the_file_and_imply_live_episodes() {
+        let c = settings(&args(&[]), &env_of(&[])).unwrap();
+        assert!(!c.live_episodes);
+        let c = settings(&args(&["--live"]), &env_of(&[])).unwrap();
+        assert!(c.live_episodes);
+        assert_eq!(c.live_slots, 1);
+        let c = settings(&args(&["--live-slots", "3"]), &env_of(&[])).unwrap();
+        assert!(c.live_episodes);
+        assert_eq!(c.live_slots, 3);
+        let p = file("live-slots", "[worker]\nlive_episodes = true\nlive_slots = 2\n");
+        let c = settings(&args(&["--config", p.to_str().unwrap()]), &env_of(&[])).unwrap();
+        assert!(c.live_episodes);
+        assert_eq!(c.live_slots, 2);
+        let e = settings(&args(&["--live-slots", "0"]), &env_of(&[])).unwrap_err();
+        assert!(
+            e.to_string().starts_with("live_slots (--live-slots): must be 1 to"),
+            "{e}"
+        );
         let _ = std::fs::remove_dir_all(p.parent().unwrap());
     }
 
