@@ -7,7 +7,8 @@
 //!   it (RUST_LOG unset), and `--tolerance` is echoed.
 //! - `episode_json_gives_the_reason_and_tolerance_of_a_failed_episode`:
 //!   `switchpush episode --json` for an episode that cannot succeed (a
-//!   fixed push point) has a `reason` naming its end.
+//!   fixed push point) has a `reason` naming its end (`decision_limit`),
+//!   and the `--tolerance` it was judged with.
 //! - `tolerance_flags_are_checked_naming_the_flag`: out-of-bounds
 //!   `--tolerance` values are refused by `episode`, `live` and `tasks
 //!   submit` before anything runs.
@@ -137,14 +138,14 @@ fn live_json_and_log_say_why_an_episode_aborted() {
 
 #[test]
 fn episode_json_gives_the_reason_and_tolerance_of_a_failed_episode() {
-    // Pushing one fixed point never turns the T by -3π/4: the episode ends
-    // at the decision limit or out of the workspace, never a success.
+    // Pushing one fixed point (1) never turns the T by -3π/4: the episode
+    // ends at the decision limit (deterministic: no noise by default).
     let out = within(Duration::from_secs(300), || {
         switchpush()
             .args(["episode", "--object", "T", "--from=-0.1,0.1,-2.356", "--to", "0,0,0"])
             .args([
                 "--selector",
-                "fixed:0",
+                "fixed:1",
                 "--tolerance",
                 "0.01,2",
                 "--json",
@@ -155,15 +156,13 @@ fn episode_json_gives_the_reason_and_tolerance_of_a_failed_episode() {
     });
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let end = v["end"].as_str().unwrap();
-    assert!(matches!(end, "decision_limit" | "out_of_workspace"), "{v}");
+    assert_eq!(v["end"], "decision_limit", "{v}");
+    assert_eq!(v["decisions"], 70);
     let reason = v["reason"].as_str().unwrap();
-    let want = if end == "decision_limit" {
-        "decision limit: "
-    } else {
-        "out of workspace: "
-    };
-    assert!(reason.starts_with(want), "{reason}");
+    assert!(
+        reason.starts_with("decision limit: 70 decisions without reaching the goal; final error "),
+        "{reason}"
+    );
     assert!(v.get("abort_reason").is_none(), "{v}");
     assert_eq!(v["tolerance"]["position"], 0.01);
     assert!((v["tolerance"]["angle"].as_f64().unwrap() - 2_f64.to_radians()).abs() < 1e-12);
