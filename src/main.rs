@@ -41,6 +41,8 @@ enum Command {
     LiveEval(cmd::live_eval::LiveEvalArgs),
     /// Run a simulated lab cell on zenoh (rapier3d physics) until Ctrl-C.
     CellSim(cmd::cell_sim::CellSimArgs),
+    /// Check that a cell conforms to the cell protocol: drives it through every mode, rejection and timeout.
+    CellCheck(cmd::cell_check::CellCheckArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -75,6 +77,7 @@ fn main() -> std::process::ExitCode {
         Command::Live(a) => cmd::live::run(a),
         Command::LiveEval(a) => cmd::live_eval::run(a),
         Command::CellSim(a) => cmd::cell_sim::run(a),
+        Command::CellCheck(a) => cmd::cell_check::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

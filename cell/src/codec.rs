@@ -3,7 +3,8 @@
 //! naming the message and the field; receivers drop it and never act on it.
 
 use crate::msg::{
-    CellDescription, CellReset, CommandMode, Heartbeat, MocapSample, PusherCommand, PusherState, Workspace,
+    CellDescription, CellReset, CellStatus, CommandMode, HaltCause, Heartbeat, MocapSample, PusherCommand,
+    PusherHeight, PusherState, Workspace,
 };
 use prost::Message;
 use thiserror::Error;
@@ -50,6 +51,37 @@ pub fn decode<M: Message + Default + Validate>(bytes: &[u8]) -> Result<M, CellEr
     })?;
     m.validate()?;
     Ok(m)
+}
+
+/// The relative tolerance of the speed bound: a MOVE_TO or PUSH_STEP is
+/// accepted iff `0 < speed <= max_speed * (1 + SPEED_TOLERANCE)`.
+pub const SPEED_TOLERANCE: f64 = 1e-6;
+
+/// A received `CellStatus` value; a value this revision does not know reads
+/// as UNSPECIFIED (a later revision may add values, so it is not an error).
+pub fn cell_status(v: i32) -> CellStatus {
+    CellStatus::try_from(v).unwrap_or(CellStatus::Unspecified)
+}
+
+/// A received `HaltCause` value; an unknown one reads as OTHER.
+pub fn halt_cause(v: i32) -> HaltCause {
+    HaltCause::try_from(v).unwrap_or(HaltCause::Other)
+}
+
+/// A received `PusherHeight` value; an unknown one reads as UNSPECIFIED
+/// (the receiver then falls back to `lifted`, as for a revision 1 cell).
+pub fn pusher_height(v: i32) -> PusherHeight {
+    PusherHeight::try_from(v).unwrap_or(PusherHeight::Unspecified)
+}
+
+/// How high the pusher of `s` is: its `height`, or for a cell that does not
+/// say (revision 1), LIFTED if `lifted` and LOWERED otherwise.
+pub fn effective_height(s: &PusherState) -> PusherHeight {
+    match pusher_height(s.height) {
+        PusherHeight::Unspecified if s.lifted => PusherHeight::Lifted,
+        PusherHeight::Unspecified => PusherHeight::Lowered,
+        h => h,
+    }
 }
 
 fn finite(name: &'static str, field: &str, v: f64) -> Result<(), CellError> {
@@ -172,9 +204,19 @@ impl Validate for MocapSample {
 
 impl Validate for PusherState {
     const NAME: &'static str = "PusherState";
+    /// Finite stamp and position, and `height` not contradicting `lifted`
+    /// (lifted = true iff height = LIFTED, when the height is given). An
+    /// enum value this revision does not know is not an error.
     fn validate(&self) -> Result<(), CellError> {
         for (f, v) in [("stamp", self.stamp), ("x", self.x), ("y", self.y)] {
             finite(Self::NAME, f, v)?;
+        }
+        let h = pusher_height(self.height);
+        if h != PusherHeight::Unspecified && (h == PusherHeight::Lifted) != self.lifted {
+            return Err(CellError::invalid(
+                "PusherState.height",
+                format!("{} contradicts lifted = {}", h.as_str_name(), self.lifted),
+            ));
         }
         Ok(())
     }
@@ -225,7 +267,7 @@ impl CheckAgainst for PusherCommand {
                 ),
             ));
         }
-        if self.speed > cell.max_speed * (1.0 + 1e-9) {
+        if self.speed > cell.max_speed * (1.0 + SPEED_TOLERANCE) {
             return Err(CellError::invalid(
                 "PusherCommand.speed",
                 format!("{} m/s is over the cell's limit of {} m/s", self.speed, cell.max_speed),
@@ -352,6 +394,9 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("PusherCommand.speed"), "{e}");
+        // The speed bound's tolerance is 1e-6 of max_speed.
+        assert!(cmd(CommandMode::MoveTo, 0.0, 0.1 * (1.0 + 0.9e-6)).check_against(&d).is_ok());
+        assert!(cmd(CommandMode::MoveTo, 0.0, 0.1 * (1.0 + 1.1e-6)).check_against(&d).is_err());
         assert!(cmd(CommandMode::Halt, f64::NAN, 0.0).check_against(&d).is_ok());
         assert!(cmd(CommandMode::MoveTo, 0.0, 0.0).check_against(&d).is_err());
         let mut unknown = cmd(CommandMode::Halt, 0.0, 0.0);
@@ -360,6 +405,36 @@ mod tests {
             unknown.validate().unwrap_err().to_string(),
             "PusherCommand.mode: unknown mode 99"
         );
+    }
+
+    #[test]
+    fn pusher_height_must_agree_with_lifted() {
+        let mut s = PusherState {
+            lifted: true,
+            height: PusherHeight::Lowered as i32,
+            ..Default::default()
+        };
+        assert_eq!(
+            s.validate().unwrap_err().to_string(),
+            "PusherState.height: PUSHER_HEIGHT_LOWERED contradicts lifted = true"
+        );
+        s.height = PusherHeight::Lifted as i32;
+        assert!(s.validate().is_ok());
+        assert_eq!(effective_height(&s), PusherHeight::Lifted);
+        // A revision 1 cell: no height, `lifted` says it.
+        s.height = 0;
+        assert!(s.validate().is_ok());
+        assert_eq!(effective_height(&s), PusherHeight::Lifted);
+        s.lifted = false;
+        assert_eq!(effective_height(&s), PusherHeight::Lowered);
+        s.height = PusherHeight::Between as i32;
+        assert_eq!(effective_height(&s), PusherHeight::Between);
+        // Unknown values (a later revision) are not errors.
+        s.height = 9;
+        s.halt_cause = 9;
+        assert!(s.validate().is_ok());
+        assert_eq!(halt_cause(s.halt_cause), HaltCause::Other);
+        assert_eq!(cell_status(17), CellStatus::Unspecified);
     }
 
     #[test]

@@ -2,10 +2,11 @@
 //! subscriptions, and the handle that controls it.
 
 use crate::error::SimError;
-use crate::logic::{CellLogic, Verdict};
+use crate::logic::{CellLogic, Quirks, Verdict};
 use crate::mocap::{MocapConfig, MocapModel};
 use crate::msg::{
-    CellDescription, CellReset, CellStatus, Contact, Heartbeat, ProtocolVersion, PusherCommand, PusherState, Workspace,
+    CellDescription, CellReset, CellStatus, Contact, HaltCause, Heartbeat, ProtocolVersion, PusherCommand, PusherState,
+    Workspace,
 };
 use crate::physics::{PhysicsConfig, World};
 use prost::Message;
@@ -69,6 +70,9 @@ pub struct SimCellConfig {
     pub description_period_s: f64,
     pub mocap: MocapConfig,
     pub physics: PhysicsConfig,
+    /// Deliberate protocol violations, for testing conformance checkers.
+    /// All off by default.
+    pub quirks: Quirks,
 }
 
 impl SimCellConfig {
@@ -93,6 +97,7 @@ impl SimCellConfig {
             description_period_s: 1.0,
             mocap: MocapConfig::default(),
             physics: PhysicsConfig::default(),
+            quirks: Quirks::default(),
         }
     }
 
@@ -331,7 +336,8 @@ impl SimCell {
             config.physics.lowered_z(),
             config.physics.lifted_z(),
             config.physics.lift_speed,
-        );
+        )
+        .with_quirks(config.quirks);
         let snapshot = CellSnapshot {
             time: 0.0,
             object: world.object_pose(),
@@ -693,7 +699,8 @@ impl Runner {
         };
         if let Err((field, message)) = checked {
             self.snapshot.resets_rejected += 1;
-            self.logic.halt(format!("reset rejected: {field}: {message}"));
+            self.logic
+                .halt_with(HaltCause::ResetRejected, format!("reset rejected: {field}: {message}"));
             return;
         }
         let ph = &self.config.physics;
@@ -708,18 +715,25 @@ impl Runner {
         if self.shared.heartbeat_paused.load(Ordering::Relaxed) && self.shared.state.load(Ordering::Relaxed) == RUN {
             return;
         }
+        let t = self.world.time();
+        // The slow_heartbeat quirk: only every 4th scheduled heartbeat.
+        let scheduled = (t / self.config.heartbeat_period_s).round() as u64;
+        if self.config.quirks.slow_heartbeat
+            && !scheduled.is_multiple_of(4)
+            && self.shared.state.load(Ordering::Relaxed) == RUN
+        {
+            return;
+        }
         self.heartbeat_seq += 1;
-        let status = self.logic.status();
+        let r = self.logic.report(self.world.pusher_position()[2]);
         let hb = Heartbeat {
             cell_id: self.config.cell_id.clone(),
             seq: self.heartbeat_seq,
-            stamp: self.world.time(),
-            status: status as i32,
-            reason: if matches!(status, CellStatus::Halted | CellStatus::Fault) {
-                self.logic.reason().to_string()
-            } else {
-                String::new()
-            },
+            stamp: t,
+            status: r.status as i32,
+            reason: r.reason,
+            halt_cause: r.halt_cause as i32,
+            rejected_seq: r.rejected_seq,
         };
         put(&self.io.heartbeat, &hb, &mut self.snapshot.publish_failures);
     }
@@ -728,15 +742,20 @@ impl Runner {
         self.pusher_seq += 1;
         let p = self.world.pusher_position();
         let touching = self.world.pusher_touching();
+        let r = self.logic.report(p[2]);
         let s = PusherState {
             seq: self.pusher_seq,
             stamp: self.world.time(),
             x: p[0],
             y: p[1],
-            lifted: self.logic.is_lifted(p[2]),
+            lifted: r.lifted,
             contact: if touching { Contact::Touching } else { Contact::None } as i32,
-            last_command_seq: self.logic.last_command_seq(),
-            moving: self.logic.moving(),
+            last_command_seq: r.last_command_seq,
+            moving: r.moving,
+            height: r.height as i32,
+            status: r.status as i32,
+            halt_cause: r.halt_cause as i32,
+            rejected_seq: r.rejected_seq,
         };
         self.last_pusher_state = s.stamp;
         put(&self.io.pusher_state, &s, &mut self.snapshot.publish_failures);

@@ -1,10 +1,64 @@
-//! The command state machine of a cell, as cell.proto specifies it,
-//! without physics or networking: which command is accepted, ignored or
-//! rejected, where the pusher goes next, and when the cell halts by itself.
+//! The command state machine of a cell, as cell.proto (revision 2)
+//! specifies it, without physics or networking: which command is accepted,
+//! ignored or rejected, where the pusher's reference goes next, when a
+//! motion is complete, how high the pusher is, and when the cell halts by
+//! itself (and why). [`Quirks`] are deliberate violations of the protocol,
+//! one at a time, for testing conformance checkers (`switchpush cell-check`).
 
-use crate::msg::{CellDescription, CellStatus, CommandMode, PusherCommand};
+use crate::msg::{CellDescription, CellStatus, CommandMode, HaltCause, PusherCommand, PusherHeight};
 
-/// What the cell did with a command.
+/// Deliberate violations of the cell protocol, all off by default. Each is
+/// a single deviation, so that a conformance checker can be shown to name
+/// it (gateway-sim/tests/cell_check.rs).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Quirks {
+    /// Never halts by itself: no command timeout.
+    pub no_command_timeout: bool,
+    /// Counts the command timeout from the last *received* command: an
+    /// ignored duplicate restarts it.
+    pub timeout_counts_ignored: bool,
+    /// Accepts (and executes) targets outside the workspace.
+    pub accept_outside_workspace: bool,
+    /// Accepts (and executes) speeds above `max_speed`.
+    pub ignore_speed_limit: bool,
+    /// Reports `height = UNSPECIFIED` always (like a revision 1 cell).
+    pub height_unreported: bool,
+    /// A LOWER halted part-way reports `height = LOWERED` instead of BETWEEN.
+    pub halted_lower_reports_lowered: bool,
+    /// Executes a command whose seq is not greater than the last accepted one.
+    pub accept_duplicate_seq: bool,
+    /// Reports `halt_cause = UNSPECIFIED` always.
+    pub halt_cause_unreported: bool,
+    /// Publishes heartbeats at a quarter of the advertised rate.
+    pub slow_heartbeat: bool,
+    /// A CellReset leaves `last_command_seq` as it was.
+    pub keep_seq_on_reset: bool,
+}
+
+impl Quirks {
+    /// Every quirk alone, by the name of its field.
+    pub fn each() -> Vec<(&'static str, Quirks)> {
+        let one = |f: fn(&mut Quirks)| {
+            let mut q = Quirks::default();
+            f(&mut q);
+            q
+        };
+        vec![
+            ("no_command_timeout", one(|q| q.no_command_timeout = true)),
+            ("timeout_counts_ignored", one(|q| q.timeout_counts_ignored = true)),
+            ("accept_outside_workspace", one(|q| q.accept_outside_workspace = true)),
+            ("ignore_speed_limit", one(|q| q.ignore_speed_limit = true)),
+            ("height_unreported", one(|q| q.height_unreported = true)),
+            ("halted_lower_reports_lowered", one(|q| q.halted_lower_reports_lowered = true)),
+            ("accept_duplicate_seq", one(|q| q.accept_duplicate_seq = true)),
+            ("halt_cause_unreported", one(|q| q.halt_cause_unreported = true)),
+            ("slow_heartbeat", one(|q| q.slow_heartbeat = true)),
+            ("keep_seq_on_reset", one(|q| q.keep_seq_on_reset = true)),
+        ]
+    }
+}
+
+/// What a cell did with a command.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Verdict {
     /// Executed (or already satisfied).
@@ -16,25 +70,67 @@ pub enum Verdict {
     Rejected(String),
 }
 
+/// What the cell reports in its heartbeat and pusher state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Report {
+    pub status: CellStatus,
+    /// Why HALTED or FAULT, empty otherwise.
+    pub reason: String,
+    pub halt_cause: HaltCause,
+    pub rejected_seq: u64,
+    pub height: PusherHeight,
+    pub lifted: bool,
+    pub moving: bool,
+    pub last_command_seq: u64,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Motion {
-    /// Straight line to `target` at `speed` (m/s), at constant height.
-    Line { target: [f64; 3], speed: f64 },
-    /// Vertical, to height `z`.
-    Vertical { z: f64 },
+    /// Straight line to `target` at `speed` (m/s); `at` is the reference,
+    /// which started at the measured pusher position at acceptance.
+    Line {
+        target: [f64; 3],
+        speed: f64,
+        at: [f64; 3],
+    },
+    /// Vertical, to height `z`, from the reference `at` (which started at
+    /// the measured position at acceptance).
+    Vertical { z: f64, up: bool, at: [f64; 3] },
 }
+
+/// A motion is complete when the measured centre is this close to its
+/// target (m) ...
+pub const ARRIVAL_TOLERANCE: f64 = 1e-3;
+/// ... and slower than this (m/s).
+pub const STILL_SPEED: f64 = 5e-3;
 
 /// The cell's command state.
 #[derive(Debug, Clone)]
 pub struct CellLogic {
     desc: CellDescription,
+    /// The description the commands are checked against (the quirks may
+    /// widen the workspace or the speed limit).
+    checked_against: CellDescription,
+    quirks: Quirks,
     lowered_z: f64,
     lifted_z: f64,
     lift_speed: f64,
     motion: Option<Motion>,
+    /// How high the pusher is; None until first observed (start, reset).
+    height: Option<PusherHeight>,
+    /// Whether the last vertical motion went up.
+    last_vertical_up: Option<bool>,
+    /// Where a still pusher is held; None: where it is next measured.
+    hold: Option<[f64; 3]>,
+    /// The measured position at the previous step, for the speed.
+    last_p: Option<[f64; 3]>,
+    /// Halted while moving and not yet still.
+    settling: bool,
     status: CellStatus,
     reason: String,
+    halt_cause: HaltCause,
     last_seq: u64,
+    rejected_seq: u64,
     session_controller: Option<String>,
     /// Sim time of the last accepted command (for the command timeout).
     last_accepted: f64,
@@ -44,19 +140,30 @@ pub struct CellLogic {
     fault: Option<String>,
 }
 
-const EPS_Z: f64 = 1e-9;
+fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
 
 impl CellLogic {
     pub fn new(desc: &CellDescription, lowered_z: f64, lifted_z: f64, lift_speed: f64) -> CellLogic {
         CellLogic {
             desc: desc.clone(),
+            checked_against: desc.clone(),
+            quirks: Quirks::default(),
             lowered_z,
             lifted_z,
             lift_speed,
             motion: None,
+            height: None,
+            last_vertical_up: None,
+            hold: None,
+            last_p: None,
+            settling: false,
             status: CellStatus::Ready,
             reason: String::new(),
+            halt_cause: HaltCause::Unspecified,
             last_seq: 0,
+            rejected_seq: 0,
             session_controller: None,
             last_accepted: f64::NEG_INFINITY,
             last_received: f64::NEG_INFINITY,
@@ -64,13 +171,44 @@ impl CellLogic {
         }
     }
 
-    /// After a sim reset: still, READY, a fresh controller session.
+    /// The same cell with deliberate protocol violations.
+    pub fn with_quirks(mut self, quirks: Quirks) -> CellLogic {
+        self.quirks = quirks;
+        let mut d = self.desc.clone();
+        if quirks.accept_outside_workspace
+            && let Some(w) = d.workspace.as_mut()
+        {
+            (w.x_min, w.x_max, w.y_min, w.y_max) = (f64::MIN, f64::MAX, f64::MIN, f64::MAX);
+        }
+        if quirks.ignore_speed_limit {
+            d.max_speed = f64::MAX;
+        }
+        self.checked_against = d;
+        self
+    }
+
+    pub fn quirks(&self) -> Quirks {
+        self.quirks
+    }
+
+    /// After a sim reset: still, READY, `last_command_seq = 0`,
+    /// `rejected_seq = 0`, a fresh controller session; the height is read
+    /// from the pusher's next position.
     pub fn reset(&mut self) {
         self.fault = None;
         self.motion = None;
+        self.height = None;
+        self.last_vertical_up = None;
+        self.hold = None;
+        self.last_p = None;
+        self.settling = false;
         self.status = CellStatus::Ready;
         self.reason.clear();
-        self.last_seq = 0;
+        self.halt_cause = HaltCause::Unspecified;
+        if !self.quirks.keep_seq_on_reset {
+            self.last_seq = 0;
+        }
+        self.rejected_seq = 0;
         self.session_controller = None;
     }
 
@@ -92,17 +230,31 @@ impl CellLogic {
         self.fault.as_deref().unwrap_or(&self.reason)
     }
 
+    /// Why the cell is HALTED (UNSPECIFIED otherwise).
+    pub fn halt_cause(&self) -> HaltCause {
+        if self.status() == CellStatus::Halted {
+            self.halt_cause
+        } else {
+            HaltCause::Unspecified
+        }
+    }
+
+    /// The seq of the last rejected command (0 if none since start/reset).
+    pub fn rejected_seq(&self) -> u64 {
+        self.rejected_seq
+    }
+
     /// Puts the cell in FAULT (stops, rejects every motion command) or,
     /// with None, clears the fault (the cell is then HALTED).
     pub fn set_fault(&mut self, fault: Option<String>) {
         match fault {
             Some(reason) => {
-                self.motion = None;
+                self.stop_motion(None);
                 self.fault = Some(reason);
             }
             None if self.fault.is_some() => {
                 self.fault = None;
-                self.halt("fault cleared".into());
+                self.halt_with(HaltCause::Other, "fault cleared".into());
             }
             None => {}
         }
@@ -112,31 +264,109 @@ impl CellLogic {
         self.last_seq
     }
 
-    /// Whether a motion is being executed.
+    /// Whether a motion is being executed, or the pusher is still moving
+    /// after a HALT.
     pub fn moving(&self) -> bool {
-        self.motion.is_some()
+        self.motion.is_some() || self.settling
     }
 
-    /// Whether the pusher at `z` is lifted clear (and not on its way down).
+    fn derived_height(&self, z: f64) -> PusherHeight {
+        if !self.desc.can_lift || (z - self.lowered_z).abs() <= ARRIVAL_TOLERANCE {
+            PusherHeight::Lowered
+        } else if z >= self.lifted_z - ARRIVAL_TOLERANCE {
+            PusherHeight::Lifted
+        } else {
+            PusherHeight::Between
+        }
+    }
+
+    /// How high the pusher (at `z`) is: LOWERED, LIFTED or BETWEEN (a
+    /// planar cell: always LOWERED).
+    pub fn height(&self, z: f64) -> PusherHeight {
+        if !self.desc.can_lift {
+            return PusherHeight::Lowered;
+        }
+        self.height.unwrap_or_else(|| self.derived_height(z))
+    }
+
+    fn observe(&mut self, z: f64) {
+        if self.height.is_none() {
+            self.height = Some(self.derived_height(z));
+        }
+    }
+
+    /// Whether the pusher at `z` is fully lifted clear (height LIFTED).
     pub fn is_lifted(&self, z: f64) -> bool {
-        !matches!(self.motion, Some(Motion::Vertical { .. })) && z >= self.lifted_z - EPS_Z
+        self.height(z) == PusherHeight::Lifted
     }
 
-    /// Whether the pusher at `z` is down at the object's mid-height.
+    /// Whether the pusher at `z` is fully down (height LOWERED).
     pub fn is_lowered(&self, z: f64) -> bool {
-        !matches!(self.motion, Some(Motion::Vertical { .. })) && (z - self.lowered_z).abs() <= EPS_Z
+        self.height(z) == PusherHeight::Lowered
     }
 
-    /// Stops all motion and reports `reason`.
+    /// What the cell reports, the pusher being at height `z` (with the
+    /// quirks' deviations).
+    pub fn report(&self, z: f64) -> Report {
+        let status = self.status();
+        let height = self.height(z);
+        let reported = if self.quirks.height_unreported {
+            PusherHeight::Unspecified
+        } else if self.quirks.halted_lower_reports_lowered
+            && height == PusherHeight::Between
+            && self.motion.is_none()
+            && self.last_vertical_up == Some(false)
+        {
+            PusherHeight::Lowered
+        } else {
+            height
+        };
+        Report {
+            status,
+            reason: if matches!(status, CellStatus::Halted | CellStatus::Fault) {
+                self.reason().to_string()
+            } else {
+                String::new()
+            },
+            halt_cause: if self.quirks.halt_cause_unreported {
+                HaltCause::Unspecified
+            } else {
+                self.halt_cause()
+            },
+            rejected_seq: self.rejected_seq,
+            height: reported,
+            lifted: height == PusherHeight::Lifted,
+            moving: self.moving(),
+            last_command_seq: self.last_seq,
+        }
+    }
+
+    /// Stops the motion; the pusher is held at `at` (None: where it is
+    /// next measured).
+    fn stop_motion(&mut self, at: Option<[f64; 3]>) {
+        if self.motion.take().is_some() {
+            self.settling = true;
+        }
+        self.hold = at;
+    }
+
+    /// Stops all motion and reports `reason`, with cause OTHER.
     pub fn halt(&mut self, reason: String) {
-        self.motion = None;
+        self.halt_with(HaltCause::Other, reason);
+    }
+
+    /// Stops all motion: status HALTED with `cause` and `reason`.
+    pub fn halt_with(&mut self, cause: HaltCause, reason: String) {
+        self.stop_motion(None);
         self.status = CellStatus::Halted;
+        self.halt_cause = cause;
         self.reason = reason;
     }
 
     /// Handles a decoded (not yet validated) command at sim time `now`,
-    /// the pusher centre being at `pusher`.
+    /// the pusher centre being (measured) at `pusher`.
     pub fn on_command(&mut self, cmd: &PusherCommand, now: f64, pusher: [f64; 3]) -> Verdict {
+        self.observe(pusher[2]);
         let new_session = self.session_controller.as_deref() != Some(cmd.controller.as_str())
             || now - self.last_received > self.session_idle_s();
         self.last_received = now;
@@ -146,7 +376,9 @@ impl CellLogic {
                 self.last_seq = self.last_seq.max(cmd.seq);
                 return Verdict::Accepted;
             }
-            return Verdict::Rejected(format!("the cell is in FAULT: {fault}"));
+            let reason = format!("the cell is in FAULT: {fault}");
+            self.rejected_seq = cmd.seq;
+            return Verdict::Rejected(reason);
         }
         if cmd.mode == CommandMode::Halt as i32 {
             self.last_seq = self.last_seq.max(cmd.seq);
@@ -156,15 +388,27 @@ impl CellLogic {
             } else {
                 format!(" from {}", cmd.controller)
             };
-            self.halt(format!("halted by HALT (seq {}{who})", cmd.seq));
+            self.halt_with(
+                HaltCause::HaltCommand,
+                format!("halted by HALT (seq {}{who})", cmd.seq),
+            );
+            self.hold = Some(pusher);
             return Verdict::Accepted;
         }
-        if !new_session && cmd.seq <= self.last_seq {
+        if !new_session && cmd.seq <= self.last_seq && !self.quirks.accept_duplicate_seq {
+            if self.quirks.timeout_counts_ignored {
+                self.last_accepted = now;
+            }
             return Verdict::Ignored;
         }
         match self.plan(cmd, pusher) {
             Err(reason) => {
-                self.halt(format!("rejected command seq {}: {reason}", cmd.seq));
+                self.halt_with(
+                    HaltCause::Rejected,
+                    format!("rejected command seq {}: {reason}", cmd.seq),
+                );
+                self.hold = Some(pusher);
+                self.rejected_seq = cmd.seq;
                 Verdict::Rejected(reason)
             }
             Ok(motion) => {
@@ -172,12 +416,22 @@ impl CellLogic {
                 self.session_controller = Some(cmd.controller.clone());
                 self.last_accepted = now;
                 self.reason.clear();
-                self.motion = motion;
-                self.status = if motion.is_some() {
-                    CellStatus::Moving
-                } else {
-                    CellStatus::Ready
-                };
+                self.halt_cause = HaltCause::Unspecified;
+                match motion {
+                    Some(m) => {
+                        if let Motion::Vertical { up, .. } = m {
+                            self.height = Some(PusherHeight::Between);
+                            self.last_vertical_up = Some(up);
+                        }
+                        self.motion = Some(m);
+                        self.settling = false;
+                        self.status = CellStatus::Moving;
+                    }
+                    None => {
+                        self.stop_motion(None);
+                        self.status = CellStatus::Ready;
+                    }
+                }
                 Verdict::Accepted
             }
         }
@@ -186,37 +440,47 @@ impl CellLogic {
     /// The motion a valid command asks for (None: already there), or why
     /// it is rejected.
     fn plan(&self, cmd: &PusherCommand, p: [f64; 3]) -> Result<Option<Motion>, String> {
-        switchpush_cell::check_command(cmd, &self.desc).map_err(|e| e.to_string())?;
+        switchpush_cell::check_command(cmd, &self.checked_against).map_err(|e| e.to_string())?;
         let mode =
             CommandMode::try_from(cmd.mode).map_err(|_| format!("PusherCommand.mode: unknown mode {}", cmd.mode))?;
-        let z = p[2];
-        let vertical = |target: f64| {
-            if (z - target).abs() <= EPS_Z {
-                None
-            } else {
-                Some(Motion::Vertical { z: target })
-            }
+        let height = self.height(p[2]);
+        let vertical = |up: bool| {
+            let done = if up { PusherHeight::Lifted } else { PusherHeight::Lowered };
+            let z = if up { self.lifted_z } else { self.lowered_z };
+            (height != done).then_some(Motion::Vertical { z, up, at: p })
         };
         match mode {
             CommandMode::Lift | CommandMode::Lower if !self.desc.can_lift => Err(format!(
                 "PusherCommand.mode: {} is not supported: this cell cannot lift (can_lift = false)",
                 mode.as_str_name()
             )),
-            CommandMode::Lift => Ok(vertical(self.lifted_z)),
-            CommandMode::Lower => Ok(vertical(self.lowered_z)),
-            CommandMode::PushStep if !self.is_lowered(z) => {
+            CommandMode::Lift => Ok(vertical(true)),
+            CommandMode::Lower => Ok(vertical(false)),
+            CommandMode::PushStep if height == PusherHeight::Lifted => {
                 Err("PusherCommand.mode: PUSH_STEP while the pusher is lifted (LOWER first)".to_string())
             }
-            CommandMode::MoveTo if !self.is_lowered(z) && !self.is_lifted(z) => Err(format!(
-                "PusherCommand.mode: MOVE_TO while the pusher is between lowered and lifted (z = {z:.4} m); \
-                 wait for LIFT or LOWER to finish"
+            CommandMode::PushStep if height != PusherHeight::Lowered => Err(format!(
+                "PusherCommand.mode: PUSH_STEP while the pusher is between lowered and lifted (z = {:.4} m, \
+                 height BETWEEN); LOWER first",
+                p[2]
+            )),
+            CommandMode::MoveTo if height == PusherHeight::Between => Err(format!(
+                "PusherCommand.mode: MOVE_TO while the pusher is between lowered and lifted (z = {:.4} m); \
+                 wait for LIFT or LOWER to finish",
+                p[2]
             )),
             CommandMode::MoveTo | CommandMode::PushStep => {
+                let z = if height == PusherHeight::Lifted {
+                    self.lifted_z
+                } else {
+                    self.lowered_z
+                };
                 let target = [cmd.x, cmd.y, z];
                 let there = (cmd.x - p[0]).hypot(cmd.y - p[1]) <= 1e-9;
                 Ok((!there).then_some(Motion::Line {
                     target,
                     speed: cmd.speed,
+                    at: p,
                 }))
             }
             CommandMode::Halt | CommandMode::Unspecified => {
@@ -225,29 +489,61 @@ impl CellLogic {
         }
     }
 
-    /// Checks the command timeout at sim time `now`.
+    /// Checks the command timeout at sim time `now`: every motion,
+    /// vertical ones included, counted from the last accepted command.
     pub fn tick(&mut self, now: f64) {
-        if self.motion.is_some() && now - self.last_accepted > self.desc.command_timeout_s {
-            self.halt(format!(
-                "command timeout: no command for {:.3} s while moving (limit {} s; last seq {})",
-                now - self.last_accepted,
-                self.desc.command_timeout_s,
-                self.last_seq
-            ));
+        if self.motion.is_some()
+            && !self.quirks.no_command_timeout
+            && now - self.last_accepted > self.desc.command_timeout_s
+        {
+            self.halt_with(
+                HaltCause::CommandTimeout,
+                format!(
+                    "command timeout: no command accepted for {:.3} s while moving (limit {} s; last seq {})",
+                    now - self.last_accepted,
+                    self.desc.command_timeout_s,
+                    self.last_seq
+                ),
+            );
         }
     }
 
-    /// Where the pusher goes in the next step of `dt` from `p`.
+    /// The pusher's reference for the next step of `dt`, the pusher being
+    /// measured at `p`; completes the motion when the measured centre is
+    /// within [`ARRIVAL_TOLERANCE`] of the target and slower than
+    /// [`STILL_SPEED`].
     pub fn next_pusher(&mut self, p: [f64; 3], dt: f64) -> [f64; 3] {
-        let (next, arrived) = match self.motion {
-            None => return p,
-            Some(Motion::Line { target, speed }) => crate::physics::advance(p, target, speed * dt),
-            Some(Motion::Vertical { z }) => crate::physics::advance(p, [p[0], p[1], z], self.lift_speed * dt),
+        self.observe(p[2]);
+        let speed = match self.last_p {
+            Some(q) if dt > 0.0 => dist3(p, q) / dt,
+            _ => 0.0,
         };
-        if arrived {
+        self.last_p = Some(p);
+        let still = speed < STILL_SPEED;
+        let Some(motion) = self.motion else {
+            if self.settling && still {
+                self.settling = false;
+            }
+            return *self.hold.get_or_insert(p);
+        };
+        let (target, step, at) = match motion {
+            Motion::Line { target, speed, at } => (target, speed * dt, at),
+            Motion::Vertical { z, at, .. } => ([at[0], at[1], z], self.lift_speed * dt, at),
+        };
+        let (next, arrived) = crate::physics::advance(at, target, step);
+        if arrived && dist3(p, target) <= ARRIVAL_TOLERANCE && still {
+            if let Motion::Vertical { up, .. } = motion {
+                self.height = Some(if up { PusherHeight::Lifted } else { PusherHeight::Lowered });
+            }
             self.motion = None;
+            self.hold = Some(target);
             self.status = CellStatus::Ready;
+            return target;
         }
+        self.motion = Some(match motion {
+            Motion::Line { target, speed, .. } => Motion::Line { target, speed, at: next },
+            Motion::Vertical { z, up, .. } => Motion::Vertical { z, up, at: next },
+        });
         next
     }
 }
@@ -316,7 +612,10 @@ mod tests {
             l.on_command(&cmd(0, CommandMode::Halt, f64::NAN, 0.0, 0.0), 0.03, p),
             Verdict::Accepted
         );
-        assert_eq!(l.status(), CellStatus::Halted);
+        assert_eq!((l.status(), l.halt_cause()), (CellStatus::Halted, HaltCause::HaltCommand));
+        // Moving until the pusher is still: the next step.
+        assert!(l.moving());
+        l.next_pusher(p, 0.01);
         assert!(!l.moving());
         // Out of the workspace: rejected, names the field.
         let v = l.on_command(&cmd(6, CommandMode::MoveTo, 0.4, 0.0, 0.05), 0.04, p);
@@ -394,6 +693,7 @@ mod tests {
         // A fault stops everything until cleared.
         l.on_command(&cmd(6, CommandMode::MoveTo, 0.1, 0.1, 0.05), 2.0, p);
         l.set_fault(Some("e-stop pressed".into()));
+        l.next_pusher(p, 0.01);
         assert_eq!(
             (l.status(), l.reason(), l.moving()),
             (CellStatus::Fault, "e-stop pressed", false)
@@ -429,5 +729,189 @@ mod tests {
         l.tick(10.6);
         assert_eq!(l.status(), CellStatus::Halted);
         assert!(l.reason().starts_with("command timeout"), "{}", l.reason());
+    }
+
+    /// Steps the logic as the physics thread does, with a kinematic pusher
+    /// (the measured position is the last reference), for `secs` from `t`.
+    fn run(l: &mut CellLogic, mut p: [f64; 3], t: &mut f64, secs: f64) -> [f64; 3] {
+        let dt = 1.0 / 480.0;
+        let end = *t + secs;
+        while *t < end {
+            l.tick(*t);
+            p = l.next_pusher(p, dt);
+            *t += dt;
+        }
+        p
+    }
+
+    #[test]
+    fn vertical_motions_time_out_and_keepalives_continue_them() {
+        // A slow lift: 0.047 m at 0.05 m/s is 0.94 s, over the 0.3 s timeout.
+        let mut l = CellLogic::new(&desc(true), LO, HI, 0.05);
+        let mut t = 0.0;
+        let p = [0.0, 0.0, LO];
+        assert_eq!(l.on_command(&cmd(1, CommandMode::Lift, 0.0, 0.0, 0.0), t, p), Verdict::Accepted);
+        let p = run(&mut l, p, &mut t, 0.5);
+        assert_eq!((l.status(), l.halt_cause()), (CellStatus::Halted, HaltCause::CommandTimeout));
+        assert!(l.reason().starts_with("command timeout: no command accepted"), "{}", l.reason());
+        assert_eq!(l.height(p[2]), PusherHeight::Between);
+        assert!(p[2] > LO + 0.01 && p[2] < HI - 0.01, "z {}", p[2]);
+        // LIFT from BETWEEN continues; re-sent every 0.1 s it completes.
+        let mut p = p;
+        for seq in 2..20 {
+            assert_eq!(l.on_command(&cmd(seq, CommandMode::Lift, 0.0, 0.0, 0.0), t, p), Verdict::Accepted);
+            p = run(&mut l, p, &mut t, 0.1);
+        }
+        assert_eq!(p[2], HI);
+        let r = l.report(p[2]);
+        assert_eq!((r.status, r.height, r.lifted, r.moving), (CellStatus::Ready, PusherHeight::Lifted, true, false));
+        // LIFT when lifted: accepted, READY at once.
+        assert_eq!(l.on_command(&cmd(30, CommandMode::Lift, 0.0, 0.0, 0.0), t, p), Verdict::Accepted);
+        assert_eq!((l.status(), l.moving(), l.last_command_seq()), (CellStatus::Ready, false, 30));
+    }
+
+    #[test]
+    fn a_lower_halted_part_way_is_between() {
+        let mut l = CellLogic::new(&desc(true), LO, HI, 0.25);
+        let mut t = 0.0;
+        let p = [0.0, 0.0, HI];
+        l.on_command(&cmd(1, CommandMode::Lower, 0.0, 0.0, 0.0), t, p);
+        let p = run(&mut l, p, &mut t, 0.05);
+        assert_eq!(l.report(p[2]).height, PusherHeight::Between);
+        l.on_command(&cmd(2, CommandMode::Halt, 0.0, 0.0, 0.0), t, p);
+        let p = run(&mut l, p, &mut t, 0.05);
+        let r = l.report(p[2]);
+        assert_eq!(
+            (r.status, r.halt_cause, r.height, r.lifted, r.moving),
+            (CellStatus::Halted, HaltCause::HaltCommand, PusherHeight::Between, false, false)
+        );
+        for (seq, mode) in [(3, CommandMode::MoveTo), (4, CommandMode::PushStep)] {
+            let v = l.on_command(&cmd(seq, mode, 0.1, 0.0, 0.05), t, p);
+            assert!(matches!(&v, Verdict::Rejected(r) if r.contains("between lowered and lifted")), "{v:?}");
+            let r = l.report(p[2]);
+            assert_eq!((r.halt_cause, r.rejected_seq, r.last_command_seq), (HaltCause::Rejected, seq, 2));
+            assert!(r.reason.starts_with(&format!("rejected command seq {seq}: PusherCommand.mode")), "{}", r.reason);
+        }
+        // LOWER from BETWEEN continues down.
+        assert_eq!(l.on_command(&cmd(5, CommandMode::Lower, 0.0, 0.0, 0.0), t, p), Verdict::Accepted);
+        assert_eq!(l.halt_cause(), HaltCause::Unspecified);
+        let p = run(&mut l, p, &mut t, 0.5);
+        assert_eq!((p[2], l.height(p[2]), l.status()), (LO, PusherHeight::Lowered, CellStatus::Ready));
+        assert_eq!(l.rejected_seq(), 4, "rejected_seq stays until a reset");
+    }
+
+    #[test]
+    fn lift_replaces_a_planar_move_where_the_pusher_is() {
+        let mut l = CellLogic::new(&desc(true), LO, HI, 0.25);
+        let mut t = 0.0;
+        let p = [0.0, 0.0, LO];
+        l.on_command(&cmd(1, CommandMode::MoveTo, 0.2, 0.0, 0.1), t, p);
+        let p = run(&mut l, p, &mut t, 0.1);
+        assert!((p[0] - 0.01).abs() < 1e-3, "{p:?}");
+        l.on_command(&cmd(2, CommandMode::Lift, 0.0, 0.0, 0.0), t, p);
+        let q = run(&mut l, p, &mut t, 0.5);
+        assert_eq!((q[0], q[1], q[2]), (p[0], p[1], HI), "the horizontal motion stopped at once");
+        assert!(l.is_lifted(q[2]) && !l.moving());
+        // A MOVE_TO during a LIFT in progress is rejected (BETWEEN).
+        l.on_command(&cmd(3, CommandMode::Lower, 0.0, 0.0, 0.0), t, q);
+        let q = run(&mut l, q, &mut t, 0.02);
+        assert!(matches!(
+            l.on_command(&cmd(4, CommandMode::MoveTo, 0.1, 0.0, 0.05), t, q),
+            Verdict::Rejected(_)
+        ));
+    }
+
+    #[test]
+    fn completion_waits_for_the_measured_pusher() {
+        let mut l = CellLogic::new(&desc(true), LO, HI, 0.25);
+        let dt = 0.01;
+        l.on_command(&cmd(1, CommandMode::MoveTo, 0.01, 0.0, 0.1), 0.0, [0.0, 0.0, LO]);
+        // A pusher lagging its reference: 2 mm short of the target, then 0.5 mm.
+        let mut p = [0.0, 0.0, LO];
+        for _ in 0..20 {
+            l.next_pusher(p, dt);
+        }
+        assert!(l.moving(), "the reference arrived, the pusher did not");
+        p[0] = 0.008;
+        l.next_pusher(p, dt);
+        l.next_pusher(p, dt);
+        assert!(l.moving(), "2 mm away");
+        p[0] = 0.0095;
+        l.next_pusher(p, dt);
+        assert!(l.moving(), "within 1 mm but moving at 0.15 m/s");
+        l.next_pusher(p, dt);
+        assert!(!l.moving() && l.status() == CellStatus::Ready);
+        // The next line starts from the measured position, not the reference.
+        l.on_command(&cmd(2, CommandMode::MoveTo, 0.0095, 0.01, 0.1), 1.0, p);
+        let r = l.next_pusher(p, dt);
+        assert!((r[0] - 0.0095).abs() < 1e-12 && (r[1] - 0.001).abs() < 1e-12, "{r:?}");
+    }
+
+    #[test]
+    fn reset_zeroes_the_seqs_and_starts_a_session() {
+        let mut l = CellLogic::new(&desc(true), LO, HI, 0.25);
+        let p = [0.0, 0.0, LO];
+        l.on_command(&cmd(7, CommandMode::MoveTo, 0.1, 0.0, 0.05), 0.0, p);
+        l.on_command(&cmd(8, CommandMode::MoveTo, 0.5, 0.0, 0.05), 0.01, p);
+        assert_eq!((l.last_command_seq(), l.rejected_seq()), (7, 8));
+        l.reset();
+        assert_eq!((l.last_command_seq(), l.rejected_seq(), l.status()), (0, 0, CellStatus::Ready));
+        assert_eq!(l.on_command(&cmd(1, CommandMode::MoveTo, 0.1, 0.0, 0.05), 0.02, p), Verdict::Accepted);
+    }
+
+    #[test]
+    fn each_quirk_is_its_one_deviation() {
+        let quirk = |name: &str| Quirks::each().into_iter().find(|(n, _)| *n == name).unwrap().1;
+        let logic = |name: &str| CellLogic::new(&desc(true), LO, HI, 0.25).with_quirks(quirk(name));
+        let p = [0.0, 0.0, LO];
+        assert_eq!(Quirks::each().len(), 10);
+        assert!(Quirks::each().iter().all(|(_, q)| *q != Quirks::default()));
+
+        let mut l = logic("no_command_timeout");
+        l.on_command(&cmd(1, CommandMode::MoveTo, 0.2, 0.0, 0.05), 0.0, p);
+        l.tick(5.0);
+        assert_eq!(l.status(), CellStatus::Moving);
+
+        let mut l = logic("timeout_counts_ignored");
+        l.on_command(&cmd(1, CommandMode::MoveTo, 0.2, 0.0, 0.05), 0.0, p);
+        assert_eq!(l.on_command(&cmd(1, CommandMode::MoveTo, 0.2, 0.0, 0.05), 0.25, p), Verdict::Ignored);
+        l.tick(0.4);
+        assert_eq!(l.status(), CellStatus::Moving);
+
+        let mut l = logic("accept_outside_workspace");
+        assert_eq!(l.on_command(&cmd(1, CommandMode::MoveTo, 0.5, 0.0, 0.05), 0.0, p), Verdict::Accepted);
+        assert!(matches!(l.on_command(&cmd(2, CommandMode::MoveTo, 0.1, 0.0, 0.5), 0.0, p), Verdict::Rejected(_)));
+
+        let mut l = logic("ignore_speed_limit");
+        assert_eq!(l.on_command(&cmd(1, CommandMode::MoveTo, 0.1, 0.0, 0.5), 0.0, p), Verdict::Accepted);
+        assert!(matches!(l.on_command(&cmd(2, CommandMode::MoveTo, 0.5, 0.0, 0.05), 0.0, p), Verdict::Rejected(_)));
+
+        let l = logic("height_unreported");
+        assert_eq!((l.report(LO).height, l.report(LO).lifted), (PusherHeight::Unspecified, false));
+        assert_eq!(l.height(LO), PusherHeight::Lowered);
+
+        let mut l = logic("halted_lower_reports_lowered");
+        let mut t = 0.0;
+        let hi = [0.0, 0.0, HI];
+        l.on_command(&cmd(1, CommandMode::Lower, 0.0, 0.0, 0.0), t, hi);
+        let q = run(&mut l, hi, &mut t, 0.05);
+        assert_eq!(l.report(q[2]).height, PusherHeight::Between, "while lowering");
+        l.on_command(&cmd(2, CommandMode::Halt, 0.0, 0.0, 0.0), t, q);
+        assert_eq!(l.report(q[2]).height, PusherHeight::Lowered);
+        assert_eq!(l.height(q[2]), PusherHeight::Between);
+
+        let mut l = logic("accept_duplicate_seq");
+        l.on_command(&cmd(3, CommandMode::MoveTo, 0.1, 0.0, 0.05), 0.0, p);
+        assert_eq!(l.on_command(&cmd(3, CommandMode::MoveTo, 0.2, 0.0, 0.05), 0.01, p), Verdict::Accepted);
+
+        let mut l = logic("halt_cause_unreported");
+        l.on_command(&cmd(1, CommandMode::Halt, 0.0, 0.0, 0.0), 0.0, p);
+        assert_eq!((l.halt_cause(), l.report(LO).halt_cause), (HaltCause::HaltCommand, HaltCause::Unspecified));
+
+        let mut l = logic("keep_seq_on_reset");
+        l.on_command(&cmd(4, CommandMode::MoveTo, 0.1, 0.0, 0.05), 0.0, p);
+        l.reset();
+        assert_eq!(l.last_command_seq(), 4);
+        assert!(logic("slow_heartbeat").quirks().slow_heartbeat);
     }
 }

@@ -5,7 +5,8 @@ use prost::Message;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use switchpush_cell::msg::{
-    CellDescription, CellReset, CellStatus, CommandMode, Heartbeat, MocapSample, PusherCommand, PusherState,
+    CellDescription, CellReset, CellStatus, CommandMode, HaltCause, Heartbeat, MocapSample, PusherCommand,
+    PusherHeight, PusherState,
 };
 use switchpush_cell::{CellKeys, ZenohOptions};
 use switchpush_core::Object;
@@ -221,13 +222,22 @@ fn commands_outside_the_limits_are_rejected_naming_the_field() {
         (CommandMode::MoveTo, 0.5, 0.05, "PusherCommand.x/y"),
         (CommandMode::PushStep, -0.25, 0.5, "PusherCommand.speed"),
         (CommandMode::MoveTo, -0.25, 0.0, "PusherCommand.speed"),
+        // Over max_speed by more than the 1e-6 tolerance.
+        (CommandMode::MoveTo, -0.25, 0.1 * (1.0 + 2e-6), "PusherCommand.speed"),
     ] {
-        rig.send(mode, x, -0.2, speed);
+        let seq = rig.send(mode, x, -0.2, speed);
         let h = next::<Heartbeat>(&hb, STEP, |h| {
-            h.status == CellStatus::Halted as i32 && h.reason.contains(field)
+            h.status == CellStatus::Halted as i32 && h.reason.contains(field) && h.rejected_seq == seq
         })
         .unwrap_or_else(|| panic!("no rejection naming {field}"));
-        assert!(h.reason.starts_with("rejected command"), "{}", h.reason);
+        assert!(h.reason.starts_with(&format!("rejected command seq {seq}")), "{}", h.reason);
+        assert_eq!(h.halt_cause, HaltCause::Rejected as i32);
+        // The pusher state says the same.
+        let s = next::<PusherState>(&ps, STEP, |s| s.rejected_seq == seq).expect("pusher state");
+        assert_eq!(
+            (s.status, s.halt_cause, s.last_command_seq),
+            (CellStatus::Halted as i32, HaltCause::Rejected as i32, 0)
+        );
     }
     let mut unknown = PusherCommand {
         seq: 99,
@@ -300,6 +310,7 @@ fn halt_stops_the_pusher_at_once() {
     rig.send_seq(0, CommandMode::Halt, f64::NAN, 0.0, 0.0);
     let h = next::<Heartbeat>(&hb, STEP, |h| h.status == CellStatus::Halted as i32).expect("halted");
     assert!(h.reason.contains("HALT"), "{}", h.reason);
+    assert_eq!(h.halt_cause, HaltCause::HaltCommand as i32);
     drain(&ps);
     let s1 = next::<PusherState>(&ps, STEP, |s| !s.moving).unwrap();
     std::thread::sleep(Duration::from_millis(200));
@@ -332,6 +343,7 @@ fn the_cell_halts_by_itself_when_commands_stop() {
     let y0 = s.y;
     let h = next::<Heartbeat>(&hb, STEP, |h| h.status == CellStatus::Halted as i32).expect("self-halt");
     assert!(h.reason.starts_with("command timeout"), "{}", h.reason);
+    assert_eq!(h.halt_cause, HaltCause::CommandTimeout as i32);
     let quiet = t0.elapsed() - Duration::from_millis(600);
     assert!(quiet < Duration::from_millis(900), "halted only after {quiet:?}");
     drain(&ps);
@@ -375,6 +387,7 @@ fn reset_puts_the_object_where_asked() {
     put_reset(&CellReset { x: 0.5, ..r });
     let h = next::<Heartbeat>(&hb, STEP, |h| h.reason.starts_with("reset rejected")).expect("refused");
     assert!(h.reason.contains("CellReset.x/y"), "{}", h.reason);
+    assert_eq!(h.halt_cause, HaltCause::ResetRejected as i32);
     assert!((rig.cell().true_pose()[0] + 0.1).abs() < 1e-4);
     // A lowered pusher inside the object is refused too.
     put_reset(&CellReset {
@@ -499,7 +512,8 @@ fn push_step_while_lifted_is_rejected_until_lowered() {
     let mut rig = Rig::new(c);
     let hb = rig.sub(&rig.keys.heartbeat.clone());
     let ps = rig.state_sub();
-    assert!(next::<PusherState>(&ps, STEP, |_| true).unwrap().lifted);
+    let s = next::<PusherState>(&ps, STEP, |_| true).unwrap();
+    assert!(s.lifted && s.height == PusherHeight::Lifted as i32, "{s:?}");
     rig.send(CommandMode::PushStep, -0.25, -0.24, 0.05);
     let h = next::<Heartbeat>(&hb, STEP, |h| h.status == CellStatus::Halted as i32).expect("rejected");
     assert!(
@@ -508,7 +522,8 @@ fn push_step_while_lifted_is_rejected_until_lowered() {
         h.reason
     );
     let seq = rig.send(CommandMode::Lower, 0.0, 0.0, 0.0);
-    next::<PusherState>(&ps, STEP, |s| s.last_command_seq == seq && !s.moving && !s.lifted).expect("lowered");
+    let s = next::<PusherState>(&ps, STEP, |s| s.last_command_seq == seq && !s.moving && !s.lifted).expect("lowered");
+    assert_eq!((s.height, s.status), (PusherHeight::Lowered as i32, CellStatus::Ready as i32));
     let seq = rig.send(CommandMode::PushStep, -0.25, -0.24, 0.05);
     next::<PusherState>(&ps, STEP, |s| {
         s.last_command_seq == seq && !s.moving && (s.y + 0.24).abs() < 1e-9
@@ -636,4 +651,70 @@ fn fault_injection_reports_fault_and_pauses_streams() {
     );
     rig.cell().set_heartbeat_paused(false);
     next::<Heartbeat>(&hb, STEP, |_| true).expect("heartbeats again");
+}
+
+#[test]
+fn a_lower_halted_part_way_reports_between_and_a_reset_zeroes_the_seqs() {
+    let mut c = config("T", [0.1, 0.1, 0.0]);
+    c.pusher_lifted = true;
+    let mut rig = Rig::new(c);
+    let ps = rig.state_sub();
+    let lower = rig.send(CommandMode::Lower, 0.0, 0.0, 0.0);
+    let s = next::<PusherState>(&ps, STEP, |s| s.last_command_seq == lower && s.moving).expect("lowering");
+    assert_eq!((s.height, s.lifted), (PusherHeight::Between as i32, false));
+    let halt = rig.send(CommandMode::Halt, 0.0, 0.0, 0.0);
+    let s = next::<PusherState>(&ps, STEP, |s| s.last_command_seq == halt && !s.moving).expect("halted");
+    assert_eq!(
+        (s.status, s.halt_cause, s.height, s.lifted),
+        (
+            CellStatus::Halted as i32,
+            HaltCause::HaltCommand as i32,
+            PusherHeight::Between as i32,
+            false
+        ),
+        "a LOWER halted part-way does not look complete"
+    );
+    // PUSH_STEP needs LOWERED.
+    let push = rig.send(CommandMode::PushStep, -0.25, -0.24, 0.05);
+    let s = next::<PusherState>(&ps, STEP, |s| s.rejected_seq == push).expect("rejected");
+    assert_eq!((s.halt_cause, s.last_command_seq), (HaltCause::Rejected as i32, halt));
+    // LOWER from BETWEEN goes on down; then a reset zeroes both seqs.
+    let lower = rig.send(CommandMode::Lower, 0.0, 0.0, 0.0);
+    let s = next::<PusherState>(&ps, STEP, |s| s.last_command_seq == lower && !s.moving).expect("lowered");
+    assert_eq!((s.height, s.status), (PusherHeight::Lowered as i32, CellStatus::Ready as i32));
+    let r = CellReset {
+        x: 0.1,
+        y: 0.1,
+        theta: 0.0,
+        pusher_x: -0.25,
+        pusher_y: -0.25,
+        lifted: false,
+        seed: 0,
+    };
+    rig.ctl.put(rig.keys.reset.clone(), r.encode_to_vec()).wait().unwrap();
+    let s = next::<PusherState>(&ps, STEP, |s| s.last_command_seq == 0).expect("seq reset");
+    assert_eq!((s.rejected_seq, s.status), (0, CellStatus::Ready as i32));
+    // A new session: seq 1 is accepted although it is below the old seqs.
+    rig.send_seq(1, CommandMode::MoveTo, -0.25, -0.24, 0.05);
+    next::<PusherState>(&ps, STEP, |s| s.last_command_seq == 1 && !s.moving).expect("seq 1 accepted");
+}
+
+#[test]
+fn a_lift_during_a_planar_move_replaces_it_and_keepalives_continue_it() {
+    let mut rig = Rig::new(config("T", [0.1, 0.1, 0.0]));
+    let ps = rig.state_sub();
+    rig.send(CommandMode::MoveTo, -0.25, 0.0, 0.05);
+    next::<PusherState>(&ps, STEP, |s| s.moving && s.y > -0.245).expect("moving");
+    let lift = rig.send(CommandMode::Lift, 0.0, 0.0, 0.0);
+    let at = next::<PusherState>(&ps, STEP, |s| s.last_command_seq == lift).expect("lift accepted");
+    // LIFT again while lifting: a keepalive, accepted, the lift goes on.
+    let again = rig.send(CommandMode::Lift, 0.0, 0.0, 0.0);
+    let done = next::<PusherState>(&ps, STEP, |s| s.last_command_seq == again && !s.moving).expect("lifted");
+    assert_eq!((done.height, done.status), (PusherHeight::Lifted as i32, CellStatus::Ready as i32));
+    assert!(
+        (done.y - at.y).abs() < 5e-4,
+        "the horizontal motion went on after LIFT: {} → {}",
+        at.y,
+        done.y
+    );
 }

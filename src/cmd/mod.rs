@@ -1,5 +1,6 @@
 //! One module per subcommand.
 
+pub mod cell_check;
 pub mod cell_sim;
 pub mod client;
 pub mod common;
