@@ -395,8 +395,16 @@ mod tests {
             .to_string();
         assert!(e.starts_with("PusherCommand.speed"), "{e}");
         // The speed bound's tolerance is 1e-6 of max_speed.
-        assert!(cmd(CommandMode::MoveTo, 0.0, 0.1 * (1.0 + 0.9e-6)).check_against(&d).is_ok());
-        assert!(cmd(CommandMode::MoveTo, 0.0, 0.1 * (1.0 + 1.1e-6)).check_against(&d).is_err());
+        assert!(
+            cmd(CommandMode::MoveTo, 0.0, 0.1 * (1.0 + 0.9e-6))
+                .check_against(&d)
+                .is_ok()
+        );
+        assert!(
+            cmd(CommandMode::MoveTo, 0.0, 0.1 * (1.0 + 1.1e-6))
+                .check_against(&d)
+                .is_err()
+        );
         assert!(cmd(CommandMode::Halt, f64::NAN, 0.0).check_against(&d).is_ok());
         assert!(cmd(CommandMode::MoveTo, 0.0, 0.0).check_against(&d).is_err());
         let mut unknown = cmd(CommandMode::Halt, 0.0, 0.0);

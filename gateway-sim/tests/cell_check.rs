@@ -55,10 +55,7 @@ fn check(cell_id: &str, can_lift: bool, quirks: Quirks) -> CheckReport {
         let report = check_cell(&session, &id, &opts);
         // The checker must never have pushed the object.
         let p = cell.true_pose();
-        assert!(
-            (p[0] - 0.1).hypot(p[1] - 0.1) < 1e-3,
-            "{id}: the object moved to {p:?}"
-        );
+        assert!((p[0] - 0.1).hypot(p[1] - 0.1) < 1e-3, "{id}: the object moved to {p:?}");
         cell.stop().unwrap();
         report
     })
@@ -142,7 +139,11 @@ fn each_violation_fails_the_check_that_names_it() {
         let r = h.join().unwrap();
         let check = named_by(name);
         let c = r.get(check).unwrap_or_else(|| panic!("{name}: no check {check}"));
-        summary.push(format!("{name}: {check} {} ({:?} failed)", c.outcome.as_str(), r.failures()));
+        summary.push(format!(
+            "{name}: {check} {} ({:?} failed)",
+            c.outcome.as_str(),
+            r.failures()
+        ));
         assert_eq!(
             c.outcome,
             Outcome::Fail,

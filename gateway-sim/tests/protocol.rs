@@ -230,7 +230,11 @@ fn commands_outside_the_limits_are_rejected_naming_the_field() {
             h.status == CellStatus::Halted as i32 && h.reason.contains(field) && h.rejected_seq == seq
         })
         .unwrap_or_else(|| panic!("no rejection naming {field}"));
-        assert!(h.reason.starts_with(&format!("rejected command seq {seq}")), "{}", h.reason);
+        assert!(
+            h.reason.starts_with(&format!("rejected command seq {seq}")),
+            "{}",
+            h.reason
+        );
         assert_eq!(h.halt_cause, HaltCause::Rejected as i32);
         // The pusher state says the same.
         let s = next::<PusherState>(&ps, STEP, |s| s.rejected_seq == seq).expect("pusher state");
@@ -523,7 +527,10 @@ fn push_step_while_lifted_is_rejected_until_lowered() {
     );
     let seq = rig.send(CommandMode::Lower, 0.0, 0.0, 0.0);
     let s = next::<PusherState>(&ps, STEP, |s| s.last_command_seq == seq && !s.moving && !s.lifted).expect("lowered");
-    assert_eq!((s.height, s.status), (PusherHeight::Lowered as i32, CellStatus::Ready as i32));
+    assert_eq!(
+        (s.height, s.status),
+        (PusherHeight::Lowered as i32, CellStatus::Ready as i32)
+    );
     let seq = rig.send(CommandMode::PushStep, -0.25, -0.24, 0.05);
     next::<PusherState>(&ps, STEP, |s| {
         s.last_command_seq == seq && !s.moving && (s.y + 0.24).abs() < 1e-9
@@ -681,7 +688,10 @@ fn a_lower_halted_part_way_reports_between_and_a_reset_zeroes_the_seqs() {
     // LOWER from BETWEEN goes on down; then a reset zeroes both seqs.
     let lower = rig.send(CommandMode::Lower, 0.0, 0.0, 0.0);
     let s = next::<PusherState>(&ps, STEP, |s| s.last_command_seq == lower && !s.moving).expect("lowered");
-    assert_eq!((s.height, s.status), (PusherHeight::Lowered as i32, CellStatus::Ready as i32));
+    assert_eq!(
+        (s.height, s.status),
+        (PusherHeight::Lowered as i32, CellStatus::Ready as i32)
+    );
     let r = CellReset {
         x: 0.1,
         y: 0.1,
@@ -710,7 +720,10 @@ fn a_lift_during_a_planar_move_replaces_it_and_keepalives_continue_it() {
     // LIFT again while lifting: a keepalive, accepted, the lift goes on.
     let again = rig.send(CommandMode::Lift, 0.0, 0.0, 0.0);
     let done = next::<PusherState>(&ps, STEP, |s| s.last_command_seq == again && !s.moving).expect("lifted");
-    assert_eq!((done.height, done.status), (PusherHeight::Lifted as i32, CellStatus::Ready as i32));
+    assert_eq!(
+        (done.height, done.status),
+        (PusherHeight::Lifted as i32, CellStatus::Ready as i32)
+    );
     assert!(
         (done.y - at.y).abs() < 5e-4,
         "the horizontal motion went on after LIFT: {} → {}",

@@ -12,9 +12,11 @@
 //! ever moves lowered on a straight "track" kept `object_clearance` from
 //! the object's mocap origin (lifted, it may cross the object).
 
+mod ctx;
 mod motion;
 mod plan;
 mod probe;
+mod timing;
 
 use crate::msg::{CellDescription, CellStatus};
 use probe::Probe;
@@ -181,7 +183,7 @@ pub fn check_cell(session: &zenoh::Session, cell_id: &str, opts: &CheckOptions) 
             return finish(report, t0);
         }
     };
-    let mut cx = motion::Ctx::new(probe, opts);
+    let mut cx = ctx::Ctx::new(probe, opts);
     passive(&mut cx);
     report.description = cx.desc.clone();
     if cx.desc.is_some() {
@@ -230,7 +232,7 @@ fn max_gap(times: &[Instant], from: Instant, to: Instant) -> f64 {
 }
 
 /// The checks that only listen: description, heartbeats, rates.
-fn passive(cx: &mut motion::Ctx) {
+fn passive(cx: &mut ctx::Ctx) {
     let opts = cx.opts.clone();
     let start = Instant::now();
     let got = cx
@@ -295,14 +297,24 @@ fn passive(cx: &mut motion::Ctx) {
     std::thread::sleep(opts.rate_window);
     let to = Instant::now();
     let window = (to - from).as_secs_f64();
-    let descs: Vec<Instant> = cx.probe.between(|l| &l.descriptions, from, to).iter().map(|(t, _)| *t).collect();
+    let descs: Vec<Instant> = cx
+        .probe
+        .between(|l| &l.descriptions, from, to)
+        .iter()
+        .map(|(t, _)| *t)
+        .collect();
     let gap = max_gap(&descs, from, to);
     cx.record(
         "description_rate",
         if window < 1.5 {
-            Err(format!("the rate window ({window:.1} s) is too short to measure a 1 Hz rate"))
+            Err(format!(
+                "the rate window ({window:.1} s) is too short to measure a 1 Hz rate"
+            ))
         } else if gap <= 1.25 {
-            Ok(format!("{} descriptions in {window:.1} s, longest gap {gap:.2} s", descs.len()))
+            Ok(format!(
+                "{} descriptions in {window:.1} s, longest gap {gap:.2} s",
+                descs.len()
+            ))
         } else {
             Err(format!(
                 "expected a description at least once a second; longest gap {gap:.2} s ({} in {window:.1} s)",
@@ -320,13 +332,21 @@ fn passive(cx: &mut motion::Ctx) {
         let gaps = hbs.windows(2).filter(|w| w[1].1.seq > w[0].1.seq + 1).count();
         let fault = hbs.iter().rev().find(|(_, h)| h.status == CellStatus::Fault as i32);
         if let Some((_, h)) = bad_id {
-            Err(format!("expected cell_id {:?}, a heartbeat says {:?}", desc.cell_id, h.cell_id))
+            Err(format!(
+                "expected cell_id {:?}, a heartbeat says {:?}",
+                desc.cell_id, h.cell_id
+            ))
         } else if not_increasing > 0 {
-            Err(format!("expected seq to increase by one per heartbeat; it did not {not_increasing} times"))
+            Err(format!(
+                "expected seq to increase by one per heartbeat; it did not {not_increasing} times"
+            ))
         } else if let Some((_, h)) = fault {
             Err(format!("the cell is in FAULT: {:?}", h.reason))
         } else {
-            Ok(format!("{} heartbeats, seq increasing ({gaps} gaps: dropped in transit)", hbs.len()))
+            Ok(format!(
+                "{} heartbeats, seq increasing ({gaps} gaps: dropped in transit)",
+                hbs.len()
+            ))
         }
     };
     let fault = heartbeat.as_ref().err().is_some_and(|e| e.contains("FAULT"));
@@ -354,7 +374,12 @@ fn passive(cx: &mut motion::Ctx) {
     );
     let mocap = cx.probe.between(|l| &l.mocap, from, to);
     cx.record("mocap_rate", mocap_rate(&mocap, desc.mocap_rate_hz, window));
-    let states: Vec<Instant> = cx.probe.between(|l| &l.states, from, to).iter().map(|(t, _)| *t).collect();
+    let states: Vec<Instant> = cx
+        .probe
+        .between(|l| &l.states, from, to)
+        .iter()
+        .map(|(t, _)| *t)
+        .collect();
     let need = 1.0 / (1.5 * p);
     cx.record(
         "pusher_state_rate_still",
@@ -374,17 +399,19 @@ fn passive(cx: &mut motion::Ctx) {
     );
 }
 
-fn mocap_rate(
-    mocap: &[(Instant, crate::msg::MocapSample)],
-    nominal: f64,
-    window: f64,
-) -> Result<String, String> {
+fn mocap_rate(mocap: &[(Instant, crate::msg::MocapSample)], nominal: f64, window: f64) -> Result<String, String> {
     if mocap.len() < 2 {
-        return Err(format!("expected mocap samples at {nominal} Hz; {} arrived in {window:.1} s", mocap.len()));
+        return Err(format!(
+            "expected mocap samples at {nominal} Hz; {} arrived in {window:.1} s",
+            mocap.len()
+        ));
     }
     let (t0, m0) = &mocap[0];
     let (t1, m1) = &mocap[mocap.len() - 1];
-    if mocap.windows(2).any(|w| w[1].1.seq <= w[0].1.seq || w[1].1.stamp <= w[0].1.stamp) {
+    if mocap
+        .windows(2)
+        .any(|w| w[1].1.seq <= w[0].1.seq || w[1].1.stamp <= w[0].1.stamp)
+    {
         return Err("expected seq and stamp to increase from sample to sample; they did not".into());
     }
     let span = (*t1 - *t0).as_secs_f64();
@@ -398,7 +425,11 @@ fn mocap_rate(
          longest gap {:.0} ms{}",
         dropped * 100.0,
         gap * 1e3,
-        if gap > 0.1 { " (over the 100 ms a cell SHOULD NOT exceed)" } else { "" }
+        if gap > 0.1 {
+            " (over the 100 ms a cell SHOULD NOT exceed)"
+        } else {
+            ""
+        }
     );
     if (measured - nominal).abs() <= 0.25 * nominal {
         Ok(text)

@@ -30,7 +30,11 @@ impl Track {
     /// with more room (or as far as the track allows).
     pub fn away(&self, p: [f64; 2], d: f64) -> [f64; 2] {
         let s = self.param(p);
-        if self.length - s >= s { self.at(s + d) } else { self.at(s - d) }
+        if self.length - s >= s {
+            self.at(s + d)
+        } else {
+            self.at(s - d)
+        }
     }
 }
 
@@ -173,7 +177,10 @@ mod tests {
         let direct = path(&W, 0.017, [-0.25, -0.25], [-0.25, 0.25], o, 0.15).unwrap();
         assert_eq!(direct, vec![[-0.25, 0.25]]);
         let around = path(&W, 0.017, [-0.2, 0.0], [0.2, 0.0], o, 0.15);
-        assert!(around.is_none() || around.as_ref().is_some_and(|p| p.len() == 2), "{around:?}");
+        assert!(
+            around.is_none() || around.as_ref().is_some_and(|p| p.len() == 2),
+            "{around:?}"
+        );
         // Moving away from an object the pusher is near is allowed.
         assert!(clear([0.05, 0.0], [0.2, 0.0], o, 0.15));
         assert!(!clear([0.2, 0.0], [0.05, 0.0], o, 0.15));

@@ -80,7 +80,9 @@ impl Probe {
             subscribe::<CellDescription>(session, &keys.description, &log, |l, at, m| {
                 push(&mut l.descriptions, at, m)
             })?,
-            subscribe::<Heartbeat>(session, &keys.heartbeat, &log, |l, at, m| push(&mut l.heartbeats, at, m))?,
+            subscribe::<Heartbeat>(session, &keys.heartbeat, &log, |l, at, m| {
+                push(&mut l.heartbeats, at, m)
+            })?,
             subscribe::<MocapSample>(session, &keys.mocap, &log, |l, at, m| push(&mut l.mocap, at, m))?,
             subscribe::<PusherState>(session, &keys.pusher_state, &log, |l, at, m| push(&mut l.states, at, m))?,
         ];
@@ -130,7 +132,8 @@ impl Probe {
         let at = Instant::now();
         if let Err(e) = self.commands.put(crate::codec::encode(&cmd)).wait() {
             let mut log = self.log();
-            log.invalid.push((self.keys.command.clone(), format!("could not publish: {e}")));
+            log.invalid
+                .push((self.keys.command.clone(), format!("could not publish: {e}")));
         }
         at
     }
@@ -215,7 +218,12 @@ impl Probe {
     }
 
     /// The messages of a kind that arrived in [from, to).
-    pub fn between<T: Clone>(&self, pick: fn(&Log) -> &Vec<(Instant, T)>, from: Instant, to: Instant) -> Vec<(Instant, T)> {
+    pub fn between<T: Clone>(
+        &self,
+        pick: fn(&Log) -> &Vec<(Instant, T)>,
+        from: Instant,
+        to: Instant,
+    ) -> Vec<(Instant, T)> {
         let log = self.log();
         let v = pick(&log);
         let a = v.partition_point(|(at, _)| *at < from);
