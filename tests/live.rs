@@ -3,9 +3,11 @@
 //!
 //! - `greedy_live_episode_reaches_the_goal_on_the_rapier_cell`: an in-process
 //!   cell, `switchpush live`'s executor, the object pushed to the goal.
-//! - `killed_cell_process_halts_and_aborts_within_200_ms`: `switchpush
-//!   cell-sim` as a child process, SIGKILLed mid-episode; the controller
-//!   publishes HALT and ends the episode aborted within 200 ms.
+//! - `killed_cell_process_halts_within_200_ms_and_aborts_after_a_second`:
+//!   `switchpush cell-sim` as a child process, SIGKILLed mid-episode; the
+//!   controller publishes HALT within 200 ms (it holds on paused mocap and
+//!   heartbeats) and, the cell staying silent past the 1 s lost limit, ends
+//!   the episode aborted with the reason.
 //! - `live_cli_prints_the_episode_json`: `switchpush live --json` against a
 //!   child `switchpush cell-sim`.
 //! - `live_episode_task_through_the_service`: server, worker and cell in one
@@ -125,7 +127,7 @@ fn greedy_live_episode_reaches_the_goal_on_the_rapier_cell() {
 }
 
 #[test]
-fn killed_cell_process_halts_and_aborts_within_200_ms() {
+fn killed_cell_process_halts_within_200_ms_and_aborts_after_a_second() {
     let endpoint = free_loopback_endpoint().unwrap();
     let mut cell = CellProcess::start("kill1", &endpoint, "-0.1,0.1,-2.356");
     let session = controller(&endpoint);
@@ -195,8 +197,8 @@ fn killed_cell_process_halts_and_aborts_within_200_ms() {
         halt - killed
     );
     assert!(
-        ended - killed < Duration::from_millis(200),
-        "aborted {:?} after the kill",
+        ended - killed > Duration::from_millis(900) && ended - killed < Duration::from_millis(1500),
+        "aborted {:?} after the kill (lost limit 1 s)",
         ended - killed
     );
     assert!(episode.decisions >= 1, "the episode had not started when the cell died");
@@ -322,6 +324,7 @@ async fn live_episode_task_through_the_service() {
                 theta: 0.0,
             }),
             model: String::new(),
+            ..Default::default()
         }),
     )
     .await

@@ -138,8 +138,10 @@ fn live_json_and_log_say_why_an_episode_aborted() {
 
 #[test]
 fn episode_json_gives_the_reason_and_tolerance_of_a_failed_episode() {
-    // Pushing one fixed point (1) never turns the T by -3π/4: the episode
-    // ends at the decision limit (deterministic: no noise by default).
+    // Pushing one fixed point (1) never turns the T by -3π/4: its round
+    // stalls, and the same point from the same state is not feasible again
+    // (no stalled-round loop), so the episode ends aborted after one round
+    // with that reason (deterministic: no noise by default).
     let out = within(Duration::from_secs(300), || {
         switchpush()
             .args(["episode", "--object", "T", "--from=-0.1,0.1,-2.356", "--to", "0,0,0"])
@@ -156,14 +158,14 @@ fn episode_json_gives_the_reason_and_tolerance_of_a_failed_episode() {
     });
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["end"], "decision_limit", "{v}");
-    assert_eq!(v["decisions"], 70);
+    assert_eq!(v["end"], "aborted", "{v}");
+    assert_eq!(v["decisions"], 1);
     let reason = v["reason"].as_str().unwrap();
     assert!(
-        reason.starts_with("decision limit: 70 decisions without reaching the goal; final error "),
+        reason.starts_with("fixed:1: selector: chose push point 1, which is not feasible now: a round from it did not move the object from (-0.1000, 0.1000, -2.356)"),
         "{reason}"
     );
-    assert!(v.get("abort_reason").is_none(), "{v}");
+    assert_eq!(v["abort_reason"], v["reason"], "{v}");
     assert_eq!(v["tolerance"]["position"], 0.01);
     assert!((v["tolerance"]["angle"].as_f64().unwrap() - 2_f64.to_radians()).abs() < 1e-12);
 }

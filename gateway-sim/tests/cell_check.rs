@@ -4,13 +4,21 @@
 //! names it. Loopback only, multicast off; every run is bounded by the
 //! checker's own timeouts and by `within`.
 
-use std::sync::mpsc;
+use std::sync::{Mutex, mpsc};
 use std::time::{Duration, Instant};
 use switchpush_cell::{CheckOptions, CheckReport, Outcome, ZenohOptions, check_cell};
 use switchpush_core::Object;
 use switchpush_gateway_sim::logic::Quirks;
 use switchpush_gateway_sim::{SimCell, SimCellConfig, free_loopback_endpoint};
 use zenoh::Wait;
+
+/// The three tests take turns, and the violations run three cells at a
+/// time: rate checks on a 2-core CI machine must not measure the load of
+/// a dozen simulated cells.
+static TURN: Mutex<()> = Mutex::new(());
+
+/// Cells checked at once by the violations test.
+const AT_ONCE: usize = 3;
 
 /// Runs `f` on a thread and waits at most `timeout` for it.
 fn within<T: Send + 'static>(timeout: Duration, what: &str, f: impl FnOnce() -> T + Send + 'static) -> T {
@@ -84,6 +92,7 @@ fn assert_conforms(r: &CheckReport, not_applicable: &[&str]) {
 
 #[test]
 fn a_lifting_cell_sim_passes_every_check() {
+    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
     let t0 = Instant::now();
     let r = check("ok-lift", true, Quirks::default());
     assert_conforms(&r, &["reject_lift_on_planar", "planar_height"]);
@@ -92,6 +101,7 @@ fn a_lifting_cell_sim_passes_every_check() {
 
 #[test]
 fn a_planar_cell_sim_passes_every_check() {
+    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
     let r = check("ok-planar", false, Quirks::default());
     assert_conforms(
         &r,
@@ -127,16 +137,23 @@ fn named_by(quirk: &str) -> &'static str {
 
 #[test]
 fn each_violation_fails_the_check_that_names_it() {
-    let runs: Vec<_> = Quirks::each()
-        .into_iter()
-        .map(|(name, q)| {
-            let id = format!("q-{}", name.replace('_', "-"));
-            (name, std::thread::spawn(move || check(&id, true, q)))
-        })
-        .collect();
+    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
+    let mut reports = Vec::new();
+    for batch in Quirks::each().chunks(AT_ONCE) {
+        let runs: Vec<_> = batch
+            .iter()
+            .map(|(name, q)| {
+                let (name, q) = (*name, q.clone());
+                let id = format!("q-{}", name.replace('_', "-"));
+                (name, std::thread::spawn(move || check(&id, true, q)))
+            })
+            .collect();
+        for (name, h) in runs {
+            reports.push((name, h.join().unwrap()));
+        }
+    }
     let mut summary = Vec::new();
-    for (name, h) in runs {
-        let r = h.join().unwrap();
+    for (name, r) in reports {
         let check = named_by(name);
         let c = r.get(check).unwrap_or_else(|| panic!("{name}: no check {check}"));
         summary.push(format!(

@@ -205,7 +205,11 @@ impl FakeCell {
                     let mut p = pusher.lock().unwrap();
                     p.tick(TICK.as_secs_f64());
                     let status = if fault { CellStatus::Fault } else { p.status };
-                    let reason = if fault { "e-stop pressed".to_string() } else { p.reason.clone() };
+                    let reason = if fault {
+                        "e-stop pressed".to_string()
+                    } else {
+                        p.reason.clone()
+                    };
                     let st = PusherState {
                         seq: n,
                         stamp,
@@ -349,11 +353,7 @@ struct Observed {
 /// moves: each round stalls and masks its point, so the episode ends with
 /// no feasible point after six rounds, several seconds) and calls `flip`
 /// 0.6 s in; then `unflip` after `hold` if given.
-fn during_episode(
-    cell_id: &'static str,
-    flip: fn(&Switches),
-    unflip: Option<(Duration, fn(&Switches))>,
-) -> Observed {
+fn during_episode(cell_id: &'static str, flip: fn(&Switches), unflip: Option<(Duration, fn(&Switches))>) -> Observed {
     let cell = FakeCell::start(cell_id, [0.1, 0.1, 0.0]);
     let session = controller(&cell.endpoint);
     let mut link = CellLink::open(&session, cell_id, LiveConfig::default()).unwrap();
@@ -406,8 +406,14 @@ fn stale_mocap_holds_within_200_ms_and_aborts_after_a_second() {
     assert_eq!(o.end, EpisodeEnd::Aborted);
     assert!(o.reason.starts_with("stale mocap: no sample for"), "{}", o.reason);
     let halt = o.halt.expect("a HALT after the mocap stopped");
-    assert!(halt < Duration::from_millis(200), "HALT {halt:?} after the mocap stopped");
-    assert!(halt > Duration::from_millis(90), "halted before the mocap was stale: {halt:?}");
+    assert!(
+        halt < Duration::from_millis(200),
+        "HALT {halt:?} after the mocap stopped"
+    );
+    assert!(
+        halt > Duration::from_millis(90),
+        "halted before the mocap was stale: {halt:?}"
+    );
     assert!(
         o.ended > Duration::from_millis(990) && o.ended < Duration::from_millis(1400),
         "episode ended {:?} after the mocap stopped (abort limit 1 s)",
@@ -420,7 +426,9 @@ fn a_mocap_pause_shorter_than_the_lost_limit_is_held_and_recovered() {
     let o = during_episode(
         "pause1",
         |s| s.mocap_off.store(true, Ordering::Relaxed),
-        Some((Duration::from_millis(300), |s| s.mocap_off.store(false, Ordering::Relaxed))),
+        Some((Duration::from_millis(300), |s| {
+            s.mocap_off.store(false, Ordering::Relaxed)
+        })),
     );
     let halt = o.halt.expect("a HALT during the pause");
     assert!(halt < Duration::from_millis(200), "{halt:?}");
@@ -474,7 +482,8 @@ fn a_rejected_push_step_aborts_with_the_cells_reason() {
     assert_eq!(o.end, EpisodeEnd::Aborted);
     assert!(
         o.reason.starts_with("cell rejected command seq ")
-            && o.reason.contains("(COMMAND_MODE_PUSH_STEP): PusherCommand.x/y: rejected by the test"),
+            && o.reason
+                .contains("(COMMAND_MODE_PUSH_STEP): PusherCommand.x/y: rejected by the test"),
         "{}",
         o.reason
     );
@@ -600,11 +609,26 @@ fn commands_are_sequenced_and_relocation_lifts_lowers_clear_and_approaches() {
     let object = t_object();
     let pp = object.push_points().iter().find(|p| p.id == 1).unwrap();
     let pose = Pose::new(0.1, 0.1, 0.0);
-    let near = |c: &PusherCommand, want: nalgebra::Point2<f64>| (c.x - want.x).abs() < 1e-9 && (c.y - want.y).abs() < 1e-9;
+    let near =
+        |c: &PusherCommand, want: nalgebra::Point2<f64>| (c.x - want.x).abs() < 1e-9 && (c.y - want.y).abs() < 1e-9;
     // `normal` is the inward normal: the approach point is P − (r + 5 mm)·normal.
     let approach = pose.to_world(pp.pusher_centre(0.012) - pp.normal * 0.005);
-    assert!(near(distinct[1], approach), "MOVE_TO ({}, {}) vs {approach}", distinct[1].x, distinct[1].y);
+    assert!(
+        near(distinct[1], approach),
+        "MOVE_TO ({}, {}) vs {approach}",
+        distinct[1].x,
+        distinct[1].y
+    );
     let touch = pose.to_world(pp.pusher_centre(0.012));
-    assert!(near(distinct[3], touch), "approach PUSH_STEP ({}, {}) vs {touch}", distinct[3].x, distinct[3].y);
-    assert!((distinct[3].speed - 0.02).abs() < 1e-12, "approach speed {}", distinct[3].speed);
+    assert!(
+        near(distinct[3], touch),
+        "approach PUSH_STEP ({}, {}) vs {touch}",
+        distinct[3].x,
+        distinct[3].y
+    );
+    assert!(
+        (distinct[3].speed - 0.02).abs() < 1e-12,
+        "approach speed {}",
+        distinct[3].speed
+    );
 }

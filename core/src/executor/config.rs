@@ -146,10 +146,16 @@ impl ExecConfig {
             ));
         }
         if !(self.fine_radius.is_finite() && self.fine_radius >= 0.0) {
-            return Err(bad("fine_radius", format!("must be finite and not negative, got {}", self.fine_radius)));
+            return Err(bad(
+                "fine_radius",
+                format!("must be finite and not negative, got {}", self.fine_radius),
+            ));
         }
         if !(self.fine_step.is_finite() && self.fine_step > 0.0 && self.fine_step <= 0.05) {
-            return Err(bad("fine_step", format!("must be in (0, 0.05] m, got {}", self.fine_step)));
+            return Err(bad(
+                "fine_step",
+                format!("must be in (0, 0.05] m, got {}", self.fine_step),
+            ));
         }
         if !(1..=1000).contains(&self.settle_samples) {
             return Err(bad(
@@ -188,4 +194,3 @@ impl ExecConfig {
         Ok(())
     }
 }
-

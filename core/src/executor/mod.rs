@@ -31,8 +31,8 @@ pub use record::{Episode, EpisodeEnd, Round, RoundEnd, SolveStats, TrajectoryPoi
 
 use crate::estimate::{EstimatorConfig, ParamEstimator, PushObservation};
 use crate::feasibility::{self, Feasibility, FeasibilityInput, StallMemory};
-use crate::limit_surface::LimitSurface;
 use crate::geometry::{Pose, wrap_angle};
+use crate::limit_surface::LimitSurface;
 use crate::mcr::Mcr;
 use crate::mpc::MpcController;
 use crate::object::{Object, PushPoint};
@@ -274,7 +274,13 @@ impl Executor {
 
     /// [`Executor::lookahead`] under `model` (an episode's estimate) instead
     /// of the nominal h and μ_c.
-    pub fn lookahead_with(&self, pose: Pose, goal: Pose, id: u32, model: Option<ModelParams>) -> Result<Pose, ExecError> {
+    pub fn lookahead_with(
+        &self,
+        pose: Pose,
+        goal: Pose,
+        id: u32,
+        model: Option<ModelParams>,
+    ) -> Result<Pose, ExecError> {
         let mut nominal = SimConfig {
             noise: Default::default(),
             randomization: Default::default(),
@@ -382,6 +388,7 @@ impl Executor {
         match run.plant.settle(retreat, self.config.settle_samples) {
             Ok(s) => {
                 run.pusher_travel += retreat.norm();
+                run.sim_time += retreat.norm() / self.config.pusher_speed;
                 run.measured = s.pose;
                 run.settled = Some(s);
             }

@@ -8,10 +8,10 @@
 //! (per layer `W` `[inputs][outputs]` row-major, then `b`) with their
 //! sha256.
 
+use super::net::masked_argmax;
 use super::net::{Mlp, argmax};
 use super::train::TrainingMetrics;
 use super::{LearnError, TrainConfig, state_features};
-use super::net::masked_argmax;
 use crate::executor::{DecisionState, ExecConfig, ExecError, Executor, Method, Selector};
 use crate::geometry::Pose;
 use crate::object::Object;

@@ -305,7 +305,11 @@ impl CellLink {
                 }
             }
             Event::Pusher(p, at) => {
-                if self.pusher.as_ref().is_none_or(|(last, _)| p.seq > last.seq || p.seq == 0) {
+                if self
+                    .pusher
+                    .as_ref()
+                    .is_none_or(|(last, _)| p.seq > last.seq || p.seq == 0)
+                {
                     self.pusher = Some((p, at));
                 }
             }
@@ -644,9 +648,9 @@ impl CellLink {
 
     /// Whether motion `seq` has completed as the cell reports it.
     pub(crate) fn completed(&self, seq: u64) -> bool {
-        self.pusher.as_ref().is_some_and(|(p, _)| {
-            p.last_command_seq >= seq && !p.moving && self.status() == CellStatus::Ready
-        })
+        self.pusher
+            .as_ref()
+            .is_some_and(|(p, _)| p.last_command_seq >= seq && !p.moving && self.status() == CellStatus::Ready)
     }
 
     /// The latest mocap pose.

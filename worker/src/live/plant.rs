@@ -80,7 +80,10 @@ impl<'a> LivePlant<'a> {
         };
         let what = match mode {
             CommandMode::MoveTo | CommandMode::PushStep => {
-                format!("the cell did not report {} to ({x:.4}, {y:.4}) complete", mode.as_str_name())
+                format!(
+                    "the cell did not report {} to ({x:.4}, {y:.4}) complete",
+                    mode.as_str_name()
+                )
             }
             _ => format!("the cell did not report {} complete", mode.as_str_name()),
         };
@@ -108,9 +111,7 @@ impl<'a> LivePlant<'a> {
     fn sample_after(&mut self, after: Option<Instant>, what: &str) -> Result<(), PlantError> {
         let deadline = Instant::now() + self.link.config.mocap_lost + Duration::from_millis(100);
         match self.link.wait_until(deadline, |l| {
-            l.mocap
-                .back()
-                .is_some_and(|(_, at)| after.is_none_or(|a| *at > a))
+            l.mocap.back().is_some_and(|(_, at)| after.is_none_or(|a| *at > a))
         }) {
             Ok(()) | Err(Interrupt::Halted(_)) => Ok(()),
             Err(Interrupt::Abort(e)) => Err(e),
@@ -179,9 +180,10 @@ impl Plant for LivePlant<'_> {
         let last = self.link.last_measured_seq;
         if self.link.mocap.back().is_some_and(|(m, _)| Some(m.seq) == last) {
             let deadline = Instant::now() + self.link.config.mocap_lost + Duration::from_millis(100);
-            match self.link.wait_until(deadline, |l| {
-                l.mocap.back().is_some_and(|(m, _)| Some(m.seq) != last)
-            }) {
+            match self
+                .link
+                .wait_until(deadline, |l| l.mocap.back().is_some_and(|(m, _)| Some(m.seq) != last))
+            {
                 Ok(()) | Err(Interrupt::Halted(_)) => {}
                 Err(Interrupt::Abort(e)) => return Err(e),
                 Err(Interrupt::Deadline) => return Err(self.link.abort("timeout: no fresh mocap sample".into())),
@@ -217,9 +219,7 @@ impl Plant for LivePlant<'_> {
                 return Ok(());
             }
         }
-        Err(self
-            .link
-            .abort(format!("relocation interrupted {attempts} times")))
+        Err(self.link.abort(format!("relocation interrupted {attempts} times")))
     }
 
     fn push(&mut self, displacement: Vector2<f64>, speed: f64) -> Result<(), PlantError> {
