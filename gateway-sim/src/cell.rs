@@ -651,10 +651,16 @@ impl Runner {
         }
         while let Ok(Some(sample)) = self.io.commands.try_recv() {
             match PusherCommand::decode(&*sample.payload().to_bytes()) {
-                Ok(cmd) => match self.logic.on_command(&cmd, now, self.world.pusher_position()) {
-                    Verdict::Accepted => self.snapshot.commands_accepted += 1,
-                    Verdict::Ignored => self.snapshot.commands_ignored += 1,
-                    Verdict::Rejected(reason) => {
+                Ok(cmd) => match (
+                    self.logic.moving(),
+                    self.logic.on_command(&cmd, now, self.world.pusher_position()),
+                ) {
+                    (was_moving, Verdict::Accepted) => {
+                        self.snapshot.commands_accepted += 1;
+                        self.world.command_accepted(&cmd, was_moving);
+                    }
+                    (_, Verdict::Ignored) => self.snapshot.commands_ignored += 1,
+                    (_, Verdict::Rejected(reason)) => {
                         self.snapshot.commands_rejected += 1;
                         tracing::info!(cell = %self.config.cell_id, seq = cmd.seq, "rejected a command: {reason}");
                     }
@@ -666,11 +672,11 @@ impl Runner {
             }
         }
         self.logic.tick(now);
-        let next = self
-            .logic
-            .next_pusher(self.world.pusher_position(), self.config.physics.dt);
         let t0 = Instant::now();
-        self.world.step_to(next);
+        // The logic moves the pusher's reference; the pusher follows it
+        // (exactly, or lagging through a PD drive) and the logic's
+        // completion waits for the actual pusher.
+        self.world.step_with(&mut self.logic);
         self.step_time_total += t0.elapsed();
     }
 

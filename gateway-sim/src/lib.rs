@@ -66,6 +66,18 @@
 //!   costs about 20 µs on one core (a resting object sleeps: ~3 µs), so
 //!   one cell uses ~1 % of a core and many cells fit in one process.
 //!
+//! ## Physics that differ from the training simulator ([`variation`])
+//!
+//! Each selectable in [`PhysicsConfig::variation`] and [`MocapConfig`]:
+//! a gradient of the friction-weighted support pressure (the footprint
+//! split into a grid of supports with per-support friction), table
+//! friction varying over {W}, a CoM offset, a PD-driven pusher that lags
+//! its reference (completion judged on the actual pusher), a frictionless
+//! pusher (`mu_pusher = 0`), mocap latency with jitter, noise and drops.
+//! [`Variation::draw`] draws all of them for one seed, in the ranges a
+//! real lab sees, and [`Variation::apply`] writes them into a cell's
+//! configuration.
+//!
 //! ## The protocol side ([`cell`], [`logic`], [`mocap`])
 //!
 //! Commands are handled exactly as cell.proto says (see [`logic`]); the
@@ -82,6 +94,7 @@ pub mod error;
 pub mod logic;
 pub mod mocap;
 pub mod physics;
+pub mod variation;
 
 /// The messages of the cell protocol.
 pub use switchpush_cell::msg;
@@ -89,7 +102,8 @@ pub use switchpush_cell::msg;
 pub use cell::{CellSnapshot, SimCell, SimCellConfig, SimCellHandle, park_position};
 pub use error::SimError;
 pub use mocap::{MocapConfig, MocapModel};
-pub use physics::{PhysicsConfig, World};
+pub use physics::{ARRIVAL_SPEED, ARRIVAL_TOLERANCE_M, PhysicsConfig, World};
+pub use variation::{FrictionField, PhysicsVariation, PressureGradient, PusherDrive, Variation, VariationRanges};
 
 /// A free TCP endpoint on loopback (`tcp/127.0.0.1:PORT`), found by binding
 /// port 0, for tests and benchmarks.

@@ -1,5 +1,6 @@
 //! The simulated motion-capture system: samples of the true pose with
-//! seeded Gaussian noise, a fixed latency and random dropouts.
+//! seeded Gaussian noise, a latency with random jitter, and random
+//! dropouts.
 
 use crate::error::SimError;
 use crate::msg::MocapSample;
@@ -21,6 +22,11 @@ pub struct MocapConfig {
     /// Delay between a measurement and its publication (s). Default 0.
     /// The sample's stamp is the time of the measurement.
     pub latency_s: f64,
+    /// Extra delay of each sample, uniform in [0, latency_jitter_s] (s).
+    /// Default 0. Samples keep their order (one stream, as over one
+    /// network link): a sample is never published before the one
+    /// measured before it.
+    pub latency_jitter_s: f64,
     /// Probability that a sample is dropped (its seq is skipped). Default 0.
     pub drop_probability: f64,
     /// Seed of the noise and dropout stream (ChaCha8). Default 0.
@@ -34,6 +40,7 @@ impl Default for MocapConfig {
             noise_xy: 0.0,
             noise_theta: 0.0,
             latency_s: 0.0,
+            latency_jitter_s: 0.0,
             drop_probability: 0.0,
             seed: 0,
         }
@@ -78,6 +85,12 @@ impl MocapConfig {
             "in [0, 1]",
         )?;
         check(
+            "latency_jitter_s",
+            self.latency_jitter_s,
+            (0.0..=1.0).contains(&self.latency_jitter_s),
+            "in [0, 1]",
+        )?;
+        check(
             "drop_probability",
             self.drop_probability,
             (0.0..1.0).contains(&self.drop_probability),
@@ -88,14 +101,23 @@ impl MocapConfig {
 
 /// A mocap stream: measures, delays, drops. Deterministic for a seed: the
 /// k-th measurement after (re)seeding draws the same four random numbers
-/// (drop, x, y, θ), whatever the parameters.
+/// (drop, x, y, θ), whatever the parameters, and its jitter comes from a
+/// second stream of the same seed (so adding jitter changes no noise).
 #[derive(Debug, Clone)]
 pub struct MocapModel {
     config: MocapConfig,
     rng: ChaCha8Rng,
+    jitter_rng: ChaCha8Rng,
     seq: u64,
     pending: VecDeque<(f64, MocapSample)>,
     dropped: u64,
+}
+
+/// The jitter's stream: the same seed, another ChaCha8 stream.
+fn jitter_stream(seed: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(1);
+    r
 }
 
 impl MocapModel {
@@ -103,6 +125,7 @@ impl MocapModel {
         MocapModel {
             config: config.clone(),
             rng: ChaCha8Rng::seed_from_u64(config.seed),
+            jitter_rng: jitter_stream(config.seed),
             seq: 0,
             pending: VecDeque::new(),
             dropped: 0,
@@ -114,15 +137,18 @@ impl MocapModel {
     /// on increasing.
     pub fn reseed(&mut self, seed: u64) {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self.jitter_rng = jitter_stream(seed);
         self.pending.clear();
     }
 
     /// Measures the true pose at time `stamp`: the sample is queued for
-    /// publication at `stamp + latency`, or dropped.
+    /// publication at `stamp + latency + jitter` (not before the sample
+    /// queued before it), or dropped.
     pub fn measure(&mut self, truth: [f64; 3], stamp: f64) {
         self.seq += 1;
         let u: f64 = self.rng.random();
         let n: [f64; 3] = std::array::from_fn(|_| StandardNormal.sample(&mut self.rng));
+        let j: f64 = self.jitter_rng.random();
         if u < self.config.drop_probability {
             self.dropped += 1;
             return;
@@ -136,7 +162,9 @@ impl MocapModel {
             theta: wrap_angle(truth[2] + c.noise_theta * n[2]),
             quality: Some(1.0),
         };
-        self.pending.push_back((stamp + c.latency_s, sample));
+        let due = stamp + c.latency_s + c.latency_jitter_s * j;
+        let due = self.pending.back().map_or(due, |(d, _)| due.max(*d));
+        self.pending.push_back((due, sample));
     }
 
     /// The next queued sample due for publication at time `now`.
@@ -216,5 +244,47 @@ mod tests {
         assert!((200..400).contains(&lost), "lost {lost}");
         assert!(gaps > 100, "{gaps} gaps");
         assert!(s.windows(2).all(|w| w[1].seq > w[0].seq));
+    }
+
+    #[test]
+    fn jitter_spreads_the_delay_keeps_the_order_and_changes_no_noise() {
+        let base = MocapConfig {
+            latency_s: 0.01,
+            noise_xy: 0.001,
+            seed: 3,
+            ..Default::default()
+        };
+        let jittery = MocapConfig {
+            latency_jitter_s: 0.01,
+            ..base.clone()
+        };
+        // Publication delay of each sample, polled at 1 ms.
+        let delays = |c: &MocapConfig| {
+            let mut m = MocapModel::new(c);
+            let mut out = Vec::new();
+            for k in 0..6000 {
+                let t = k as f64 * 0.001;
+                if k % 8 == 0 {
+                    m.measure([0.0; 3], t);
+                }
+                while let Some(s) = m.pop_due(t) {
+                    out.push((s.clone(), t - s.stamp));
+                }
+            }
+            out
+        };
+        let a = delays(&base);
+        let b = delays(&jittery);
+        assert_eq!(a.len(), b.len());
+        // Same noise, same order.
+        assert!(a.iter().zip(&b).all(|(x, y)| x.0 == y.0));
+        assert!(a.iter().all(|(_, d)| (d - 0.01).abs() < 1.5e-3));
+        let ds: Vec<f64> = b.iter().map(|(_, d)| *d).collect();
+        let lo = ds.iter().cloned().fold(f64::INFINITY, f64::min);
+        let hi = ds.iter().cloned().fold(0.0, f64::max);
+        let mean = ds.iter().sum::<f64>() / ds.len() as f64;
+        assert!(lo >= 0.01 - 1e-9 && lo < 0.0115, "min delay {lo}");
+        assert!(hi > 0.0185 && hi < 0.0215, "max delay {hi}");
+        assert!((mean - 0.0155).abs() < 0.0015, "mean delay {mean}");
     }
 }

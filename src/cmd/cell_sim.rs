@@ -7,7 +7,9 @@ use clap::Args;
 use switchpush_cell::ZenohOptions;
 use switchpush_cell::msg::Workspace;
 use switchpush_core::Pose;
-use switchpush_gateway_sim::{MocapConfig, PhysicsConfig, SimCell, SimCellConfig};
+use switchpush_gateway_sim::{
+    FrictionField, MocapConfig, PhysicsConfig, PressureGradient, PusherDrive, SimCell, SimCellConfig, Variation,
+};
 
 #[derive(Args)]
 pub struct CellSimArgs {
@@ -88,6 +90,55 @@ pub struct CellSimArgs {
     /// Physics steps per second.
     #[arg(long = "physics-hz", default_value = "480", value_parser = args::finite)]
     physics_hz: f64,
+    /// Extra mocap delay per sample, uniform in [0, S] (s); samples keep their order.
+    #[arg(long = "mocap-jitter", value_name = "S", default_value = "0", value_parser = args::finite)]
+    mocap_jitter: f64,
+    /// A PD-driven pusher that lags its reference: ẍ = KP (r − x) − KV ẋ in the
+    /// plane (lag KV/KP · v at speed v); motions complete on the actual pusher.
+    #[arg(long = "pusher-pd", value_name = "KP,KV", value_parser = args::vec2)]
+    pusher_pd: Option<[f64; 2]>,
+    /// Move the object's centre of mass from the registered one by DX,DY in {B} (m).
+    #[arg(long = "com-offset", value_name = "DX,DY", value_parser = args::vec2, allow_hyphen_values = true)]
+    com_offset: Option<[f64; 2]>,
+    /// A gradient of the friction-weighted support pressure: towards DIR (rad, in {B}),
+    /// relative change STRENGTH in [0, 1] from the CoM to the footprint's farthest point.
+    #[arg(long, value_name = "DIR,STRENGTH", value_parser = args::vec2, allow_hyphen_values = true)]
+    pressure: Option<[f64; 2]>,
+    /// Table friction varying over {W}: μ_table·(1 + AMP·sin(2π k·p/WAVELENGTH + PHASE)),
+    /// k the unit vector at angle DIR (rad).
+    #[arg(long = "table-friction-field", value_name = "AMP,WAVELENGTH,DIR,PHASE", value_parser = four,
+          allow_hyphen_values = true)]
+    table_friction_field: Option<[f64; 4]>,
+    /// Side of the grid of supports the footprint is split into for --pressure and
+    /// --table-friction-field (m).
+    #[arg(long = "support-cell", value_name = "M", default_value = "0.02", value_parser = args::finite)]
+    support_cell: f64,
+    /// A frictionless pusher (μ_c = 0; overrides --mu-c and --randomize).
+    #[arg(long)]
+    frictionless: bool,
+    /// Draw μ_table, μ_c, the physics variations and the mocap's noise, latency, jitter
+    /// and drops from SEED (as live-eval --randomize does), replacing --mu-table, --mu-c
+    /// and --mocap-noise-*/--mocap-latency/--mocap-jitter/--mocap-drop; --pusher-pd,
+    /// --com-offset, --pressure, --table-friction-field and --frictionless apply on top.
+    #[arg(long, value_name = "SEED")]
+    randomize: Option<u64>,
+}
+
+fn four(s: &str) -> Result<[f64; 4], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().map_err(|_| format!("{p:?} is not a number")))
+        .collect::<Result<_, _>>()?;
+    let [a, b, c, d] = v[..] else {
+        return Err(format!(
+            "expected AMP,WAVELENGTH,DIR,PHASE (4 numbers), got {}",
+            v.len()
+        ));
+    };
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err("expected finite numbers".into());
+    }
+    Ok([a, b, c, d])
 }
 
 fn workspace(s: &str) -> Result<Workspace, String> {
@@ -140,6 +191,7 @@ pub fn run(a: CellSimArgs) -> Result<()> {
         noise_xy: a.mocap_noise_xy,
         noise_theta: a.mocap_noise_theta,
         latency_s: a.mocap_latency,
+        latency_jitter_s: a.mocap_jitter,
         drop_probability: a.mocap_drop,
         seed: a.seed,
     };
@@ -151,6 +203,42 @@ pub fn run(a: CellSimArgs) -> Result<()> {
         height: a.height,
         pusher_radius: a.pusher_radius,
         ..PhysicsConfig::default()
+    };
+    if let Some(seed) = a.randomize {
+        Variation::draw(seed).apply(&mut config.physics, &mut config.mocap);
+    }
+    let var = &mut config.physics.variation;
+    var.support_cell = a.support_cell;
+    if let Some([kp, kv]) = a.pusher_pd {
+        var.drive = PusherDrive::Pd { kp, kv };
+    }
+    if let Some(d) = a.com_offset {
+        var.com_offset = d;
+    }
+    if let Some([direction, strength]) = a.pressure {
+        var.pressure = Some(PressureGradient { direction, strength });
+    }
+    if let Some([amplitude, wavelength, direction, phase]) = a.table_friction_field {
+        var.friction_field = Some(FrictionField {
+            amplitude,
+            wavelength,
+            direction,
+            phase,
+        });
+    }
+    if a.frictionless {
+        config.physics.mu_pusher = 0.0;
+    }
+    // The configuration as one variation, to print it.
+    let shown = Variation {
+        mu_table: config.physics.mu_table,
+        mu_pusher: config.physics.mu_pusher,
+        physics: config.physics.variation.clone(),
+        mocap_noise_xy: config.mocap.noise_xy,
+        mocap_noise_theta: config.mocap.noise_theta,
+        mocap_latency_s: config.mocap.latency_s,
+        mocap_jitter_s: config.mocap.latency_jitter_s,
+        mocap_drop: config.mocap.drop_probability,
     };
     let listen = if a.zenoh_listen.is_empty() && a.zenoh_connect.is_empty() {
         vec![switchpush_cell::session::DEFAULT_ENDPOINT.to_string()]
@@ -184,6 +272,7 @@ pub fn run(a: CellSimArgs) -> Result<()> {
         start[2],
         rate
     );
+    println!("cell-sim {}: physics: {}", a.cell, shown.summary());
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

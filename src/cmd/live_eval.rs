@@ -8,6 +8,12 @@
 //! starts) one after another, resetting its cell between episodes. Prints
 //! the success rates and the latency from a mocap sample's arrival to the
 //! command computed on it leaving.
+//!
+//! With `--randomize SEED` every episode gets its own cell whose physics
+//! and mocap are drawn by `Variation::draw(SEED + episode index)` (the
+//! index in the printed order: the canonical cases, then the random
+//! starts), so the same SEED gives the same labs whatever the number of
+//! cells; the drawn variation is printed with each episode.
 
 use super::common::{ExecArgs, model_or_selector};
 use crate::args;
@@ -20,10 +26,11 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use switchpush_cell::ZenohOptions;
 use switchpush_cell::msg::CellReset;
+use switchpush_cell::msg::Workspace;
 use switchpush_core::Pose;
 use switchpush_core::eval::{CANONICAL_CASES, EvalConfig, starts};
 use switchpush_core::executor::Executor;
-use switchpush_gateway_sim::{SimCell, SimCellConfig, free_loopback_endpoint, park_position};
+use switchpush_gateway_sim::{SimCell, SimCellConfig, Variation, free_loopback_endpoint, park_position};
 use switchpush_worker::live::{CellLink, LatencyStats, LiveConfig, run_live_episode};
 
 #[derive(Args)]
@@ -55,6 +62,21 @@ pub struct LiveEvalArgs {
     /// The cells' pusher speed limit (m/s).
     #[arg(long = "max-speed", default_value_t = 0.1)]
     max_speed: f64,
+    /// Draw each episode's physics and mocap (friction, pressure, table
+    /// friction field, CoM offset, PD pusher, mocap noise/latency/jitter/
+    /// drops) with Variation::draw(SEED + episode index); overrides
+    /// --mocap-noise.
+    #[arg(long, value_name = "SEED")]
+    randomize: Option<u64>,
+    /// A frictionless pusher on the cells (μ_c = 0 in their physics; the
+    /// controller's model keeps --mu-c).
+    #[arg(long)]
+    frictionless: bool,
+    /// A square table of this side (m) centred on the origin: the cells'
+    /// workspace and the starts' (the paper's is 0.5). Default: the cells'
+    /// 0.6 m workspace, starts in the core's 0.5 m one.
+    #[arg(long, value_name = "SIDE", value_parser = crate::args::finite)]
+    table: Option<f64>,
     #[command(flatten)]
     exec: ExecArgs,
     /// Print JSON.
@@ -63,6 +85,8 @@ pub struct LiveEvalArgs {
 }
 
 struct Outcome {
+    index: usize,
+    variation: Option<Variation>,
     case: String,
     start: [f64; 3],
     success: bool,
@@ -82,6 +106,23 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
     }
     let object = args::load_object(&a.object)?;
     let mut config = a.exec.config()?;
+    let table = match a.table {
+        Some(side) if side > 0.0 && side <= 10.0 => {
+            let h = side / 2.0;
+            config.sim.workspace = switchpush_core::sim::Workspace {
+                min: [-h, -h],
+                max: [h, h],
+            };
+            Some(Workspace {
+                x_min: -h,
+                x_max: h,
+                y_min: -h,
+                y_max: h,
+            })
+        }
+        Some(side) => anyhow::bail!("--table: must be in (0, 10] m, got {side}"),
+        None => None,
+    };
     // --planar (from the executor's flags) makes the cells planar too.
     let planar = matches!(config.relocation, switchpush_core::relocation::RelocationMode::Planar);
     config.pusher_speed = config.pusher_speed.min(a.max_speed);
@@ -98,14 +139,18 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
     make_selector(0)?;
     // The episodes: canonical cases, then random starts as `switchpush eval` draws them.
     let exec = Executor::new(object.clone(), config)?;
-    let mut cases: VecDeque<(String, [f64; 3])> = CANONICAL_CASES.iter().map(|(n, p)| (n.to_string(), *p)).collect();
+    let mut cases: VecDeque<(usize, String, [f64; 3])> = CANONICAL_CASES
+        .iter()
+        .enumerate()
+        .map(|(k, (n, p))| (k, n.to_string(), *p))
+        .collect();
     let eval = EvalConfig {
         episodes: a.random,
         seed: a.seed,
         ..EvalConfig::default()
     };
     for (i, (p, _)) in starts(&exec, &eval).into_iter().enumerate() {
-        cases.push_back((format!("random-{i}"), p.as_array()));
+        cases.push_back((CANONICAL_CASES.len() + i, format!("random-{i}"), p.as_array()));
     }
     let total = cases.len();
     let cases = Arc::new(Mutex::new(cases));
@@ -122,69 +167,160 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
         ..Default::default()
     }
     .open_blocking()?;
-    let mut cells = Vec::new();
-    for i in 0..a.cells {
-        let mut c = SimCellConfig::new(&format!("eval{i}"), object.clone(), [0.0, 0.0, 0.0]);
+    // A cell's configuration; `variation` (randomised episodes) replaces
+    // the mocap noise and the physics.
+    let cell_config = |id: &str, start: [f64; 3], variation: Option<&Variation>, seed: u64| {
+        let mut c = SimCellConfig::new(id, object.clone(), start);
         c.can_lift = !planar;
         c.pusher_lifted = !planar;
         c.max_speed = a.max_speed;
+        if let Some(w) = table {
+            c.workspace = w;
+        }
         c.mocap.rate_hz = a.mocap_hz;
         c.mocap.noise_xy = a.mocap_noise;
         c.mocap.noise_theta = a.mocap_noise * 4.0;
-        c.mocap.seed = a.seed.wrapping_add(i as u64);
-        cells.push(SimCell::start(c, cell_session.clone()).with_context(|| format!("starting cell eval{i}"))?);
+        if let Some(v) = variation {
+            v.apply(&mut c.physics, &mut c.mocap);
+        }
+        if a.frictionless {
+            c.physics.mu_pusher = 0.0;
+        }
+        c.mocap.seed = seed;
+        c
+    };
+    // Fixed cells, reset between episodes; with --randomize, one cell per
+    // episode (started with its drawn physics) instead.
+    let mut cells = Vec::new();
+    if a.randomize.is_none() {
+        for i in 0..a.cells {
+            let c = cell_config(
+                &format!("eval{i}"),
+                [0.0, 0.0, 0.0],
+                None,
+                a.seed.wrapping_add(i as u64),
+            );
+            cells.push(SimCell::start(c, cell_session.clone()).with_context(|| format!("starting cell eval{i}"))?);
+        }
     }
     eprintln!(
-        "live-eval: {} episodes of {} on {} simulated cells ({} Hz mocap, {} m/s), zenoh on {endpoint}",
+        "live-eval: {} episodes of {} on {} simulated cells ({} Hz mocap, {} m/s{}{}), zenoh on {endpoint}",
         total,
         object.name(),
         a.cells,
         a.mocap_hz,
-        a.max_speed
+        a.max_speed,
+        a.randomize
+            .map(|s| format!(", physics randomised from seed {s}"))
+            .unwrap_or_default(),
+        if a.frictionless { ", frictionless pusher" } else { "" }
     );
     let wall = Instant::now();
     let results: Arc<Mutex<Vec<Outcome>>> = Arc::default();
     let errors: Arc<Mutex<Vec<String>>> = Arc::default();
     std::thread::scope(|s| {
-        for (i, cell) in cells.iter().enumerate() {
+        for i in 0..a.cells {
             let (cases, results, errors) = (cases.clone(), results.clone(), errors.clone());
             let (controller, object, make_selector) = (&controller, &object, &make_selector);
+            let (cell_config, cell_session) = (&cell_config, &cell_session);
+            let Some(seed) = a.randomize else {
+                let cell = &cells[i];
+                s.spawn(move || {
+                    let run = || -> Result<()> {
+                        let id = cell.keys().cell_id.clone();
+                        let mut link = CellLink::open(controller, &id, LiveConfig::default())?;
+                        let mut n = 0u64;
+                        loop {
+                            let Some((index, case, start)) = cases.lock().map_err(|_| anyhow!("poisoned"))?.pop_front()
+                            else {
+                                return Ok(());
+                            };
+                            n += 1;
+                            // Put the object at the start at rest, the pusher
+                            // lifted (or, planar, in the farthest corner).
+                            let d = cell.description();
+                            let park = park_position(&d.workspace.unwrap_or_default(), d.pusher_radius, start);
+                            cell.reset(CellReset {
+                                x: start[0],
+                                y: start[1],
+                                theta: start[2],
+                                pusher_x: park[0],
+                                pusher_y: park[1],
+                                lifted: !planar,
+                                seed: (i as u64) << 32 | n,
+                            })?;
+                            let settled = cell.wait_for(Duration::from_secs(3), |s| {
+                                (s.object[0] - start[0]).hypot(s.object[1] - start[1]) < 1e-4 && s.resets >= n
+                            });
+                            if settled.is_none() {
+                                anyhow::bail!("cell {id}: the reset to {start:?} did not take");
+                            }
+                            // Fresh samples after the reset.
+                            std::thread::sleep(Duration::from_millis(50));
+                            let mut sel = make_selector(n)?;
+                            let e =
+                                run_live_episode(&mut link, object, Pose::new(0.0, 0.0, 0.0), sel.as_mut(), config)?;
+                            let truth = cell.true_pose();
+                            let ep = e.episode;
+                            results.lock().map_err(|_| anyhow!("poisoned"))?.push(Outcome {
+                                index,
+                                variation: None,
+                                case,
+                                start,
+                                success: ep.success,
+                                end: format!("{:?}", ep.end),
+                                abort_reason: ep.abort_reason.clone(),
+                                decisions: ep.decisions,
+                                path_length: ep.path_length,
+                                wall_time_s: ep.wall_time_s,
+                                final_error_mm: truth[0].hypot(truth[1]) * 1e3,
+                                latencies: e.latencies,
+                                parts: e.latency_parts,
+                            });
+                        }
+                    };
+                    if let Err(e) = run()
+                        && let Ok(mut errs) = errors.lock()
+                    {
+                        errs.push(format!("{e:#}"));
+                    }
+                });
+                continue;
+            };
+            // Randomised: a fresh cell per episode, with its drawn physics.
             s.spawn(move || {
                 let run = || -> Result<()> {
-                    let id = cell.keys().cell_id.clone();
-                    let mut link = CellLink::open(controller, &id, LiveConfig::default())?;
-                    let mut n = 0u64;
                     loop {
-                        let Some((case, start)) = cases.lock().map_err(|_| anyhow!("poisoned"))?.pop_front() else {
+                        let Some((index, case, start)) = cases.lock().map_err(|_| anyhow!("poisoned"))?.pop_front()
+                        else {
                             return Ok(());
                         };
-                        n += 1;
-                        // Put the object at the start at rest, the pusher
-                        // lifted (or, planar, in the farthest corner).
-                        let d = cell.description();
-                        let park = park_position(&d.workspace.unwrap_or_default(), d.pusher_radius, start);
-                        cell.reset(CellReset {
-                            x: start[0],
-                            y: start[1],
-                            theta: start[2],
-                            pusher_x: park[0],
-                            pusher_y: park[1],
-                            lifted: !planar,
-                            seed: (i as u64) << 32 | n,
-                        })?;
-                        let settled = cell.wait_for(Duration::from_secs(3), |s| {
-                            (s.object[0] - start[0]).hypot(s.object[1] - start[1]) < 1e-4 && s.resets >= n
-                        });
-                        if settled.is_none() {
-                            anyhow::bail!("cell {id}: the reset to {start:?} did not take");
+                        let mut variation = Variation::draw(seed.wrapping_add(index as u64));
+                        if a.frictionless {
+                            variation = variation.frictionless();
                         }
-                        // Fresh samples after the reset.
-                        std::thread::sleep(Duration::from_millis(50));
-                        let mut sel = make_selector(n)?;
-                        let e = run_live_episode(&mut link, object, Pose::new(0.0, 0.0, 0.0), sel.as_mut(), config)?;
+                        let id = format!("eval{i}-{index}");
+                        let mut c = cell_config(&id, start, Some(&variation), seed.wrapping_add(index as u64));
+                        c.pusher_start = Some(park_position(&c.workspace, c.physics.pusher_radius, start));
+                        // Connect quickly: the link waits for a description.
+                        c.description_period_s = 0.1;
+                        let cell =
+                            SimCell::start(c, cell_session.clone()).with_context(|| format!("starting cell {id}"))?;
+                        let mut link = CellLink::open(controller, &id, LiveConfig::default())?;
+                        // The object settles in its first 0.1 s; then fresh samples.
+                        if cell.wait_for(Duration::from_secs(3), |s| s.time >= 0.2).is_none() {
+                            anyhow::bail!("cell {id}: did not start");
+                        }
+                        let mut sel = make_selector(index as u64 + 1)?;
+                        let e = run_live_episode(&mut link, object, Pose::new(0.0, 0.0, 0.0), sel.as_mut(), config);
                         let truth = cell.true_pose();
+                        drop(link);
+                        cell.stop().with_context(|| format!("stopping cell {id}"))?;
+                        let e = e?;
                         let ep = e.episode;
                         results.lock().map_err(|_| anyhow!("poisoned"))?.push(Outcome {
+                            index,
+                            variation: Some(variation),
                             case,
                             start,
                             success: ep.success,
@@ -216,10 +352,7 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
         anyhow::bail!("live-eval: {}", errors.join("; "));
     }
     let mut results = std::mem::take(&mut *results.lock().map_err(|_| anyhow!("poisoned"))?);
-    results.sort_by_key(|r| {
-        CANONICAL_CASES.iter().position(|(n, _)| *n == r.case).unwrap_or(3) * 1000
-            + r.case.trim_start_matches("random-").parse::<usize>().unwrap_or(0)
-    });
+    results.sort_by_key(|r| r.index);
     let all: Vec<Duration> = results.iter().flat_map(|r| r.latencies.iter().copied()).collect();
     let latency = LatencyStats::of(&all);
     let part = |k: usize| {
@@ -246,6 +379,9 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
             "cells": a.cells,
             "planar": planar,
             "mocap_hz": a.mocap_hz,
+            "randomize": a.randomize,
+            "frictionless": a.frictionless,
+            "workspace": table.map(|w| [w.x_min, w.x_max, w.y_min, w.y_max]),
             "canonical": {"successes": cs, "episodes": cn},
             "random": {"successes": rs, "episodes": rn, "success_rate": rs as f64 / rn.max(1) as f64},
             "latency_us": latency,
@@ -255,6 +391,7 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                 "case": r.case, "start": r.start, "success": r.success, "end": r.end,
                 "abort_reason": r.abort_reason, "decisions": r.decisions, "path_length": r.path_length,
                 "wall_time_s": r.wall_time_s, "final_error_mm": r.final_error_mm,
+                "variation": r.variation.as_ref().map(variation_json),
             })).collect::<Vec<_>>(),
         });
         println!("{}", serde_json::to_string(&v)?);
@@ -273,6 +410,9 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                 r.final_error_mm,
                 r.abort_reason.as_ref().map(|x| format!(" ({x})")).unwrap_or_default()
             );
+            if let Some(v) = &r.variation {
+                println!("           physics: {}", v.summary());
+            }
         }
         println!(
             "{}: canonical {cs}/{cn}, random {rs}/{rn} ({:.3}); command latency over {} commands: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} cells, wall {:.0} s",
@@ -291,4 +431,27 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// A drawn variation as JSON (every field, SI units).
+fn variation_json(v: &Variation) -> serde_json::Value {
+    use switchpush_gateway_sim::PusherDrive;
+    let p = &v.physics;
+    json!({
+        "mu_table": v.mu_table,
+        "mu_pusher": v.mu_pusher,
+        "pressure": p.pressure.map(|g| json!({"direction": g.direction, "strength": g.strength})),
+        "friction_field": p.friction_field.map(|f| json!({
+            "amplitude": f.amplitude, "wavelength": f.wavelength, "direction": f.direction, "phase": f.phase,
+        })),
+        "com_offset": p.com_offset,
+        "pusher_drive": match p.drive {
+            PusherDrive::Kinematic => json!({"mode": "kinematic"}),
+            PusherDrive::Pd { kp, kv } => json!({"mode": "pd", "kp": kp, "kv": kv, "lag_s_per_mps": kv / kp}),
+        },
+        "mocap": {
+            "noise_xy": v.mocap_noise_xy, "noise_theta": v.mocap_noise_theta,
+            "latency_s": v.mocap_latency_s, "latency_jitter_s": v.mocap_jitter_s, "drop_probability": v.mocap_drop,
+        },
+    })
 }
