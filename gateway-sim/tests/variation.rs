@@ -174,7 +174,8 @@ fn slide(cfg: &PhysicsConfig, x: f64, v: f64) -> f64 {
 fn table_friction_that_varies_over_the_table_changes_the_slide_distance() {
     let g = 9.81;
     let v = 0.3;
-    // Nominal: d = v² / (2 μ g) with μ_table = 0.3.
+    // Nominal: d = v² / (2 μ g) with μ_table = 0.3 (the unsplit prism
+    // rests on its corners and slides ~14 % farther).
     let nominal = slide(&PhysicsConfig::default(), 0.1, v);
     let expect = |mu: f64| v * v / (2.0 * mu * g);
     eprintln!(
@@ -183,7 +184,7 @@ fn table_friction_that_varies_over_the_table_changes_the_slide_distance() {
         expect(0.3) * 1e3
     );
     assert!(
-        (nominal - expect(0.3)).abs() < 0.15 * expect(0.3),
+        (nominal - expect(0.3)).abs() < 0.2 * expect(0.3),
         "nominal slide {nominal}"
     );
     // μ(x) = 0.3 (1 + 0.5 sin(2π x / 0.4)): 0.45 at x = 0.1, 0.15 at x = −0.1,
@@ -247,10 +248,13 @@ fn a_frictionless_pusher_slides_along_the_edge_of_an_oblique_push() {
     );
     // With friction the contact sticks and the object goes along the push.
     assert!(stick_slide.abs() < 0.004, "μ_c 0.9: slid {stick_slide}");
-    // Without, no tangential force: the pusher slides up the face by
-    // about its own y travel (0.06 sin 15° = 15.5 mm) ...
-    assert!(slip_slide > 0.010, "μ_c 0: slid only {slip_slide}");
+    // Without, no tangential force: the pusher slides up the face (its
+    // own y travel is 0.06 sin 15° = 15.5 mm, less what the object's
+    // clockwise turn takes back) ...
+    assert!(slip_slide > 0.006, "μ_c 0: slid only {slip_slide}");
+    assert!(slip_slide > stick_slide + 0.006, "{slip_slide} vs {stick_slide}");
     // ... and the object does not go its way.
+    assert!(stick[1] > 0.004, "sticking: y {}", stick[1]);
     assert!(
         slip[1] < 0.5 * stick[1],
         "y: frictionless {} vs sticking {}",
@@ -407,7 +411,8 @@ fn a_pd_pusher_starts_new_lines_where_it_is_and_brakes_on_halt() {
     let rest = w.pusher_position();
     let coast = (rest[0] - at_halt[0]).hypot(rest[1] - at_halt[1]);
     eprintln!("coasted {:.2} mm after HALT", coast * 1e3);
-    assert!(coast < 0.005, "coasted {coast} m");
+    // (Had the reference stayed 5 mm ahead, it would have gone there.)
+    assert!(coast < 0.001, "coasted {coast} m");
     assert!(w.pusher_velocity()[0].hypot(w.pusher_velocity()[1]) < 1e-4);
 }
 
