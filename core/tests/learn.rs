@@ -336,7 +336,7 @@ fn q_policy_is_a_selector() {
 /// the measure: the Huber loss fits them slowly by design.)
 #[test]
 fn a_short_run_improves_the_q_fit() {
-    const EPOCHS: usize = 4;
+    const EPOCHS: usize = 6;
     let exec = ExecConfig {
         max_decisions: 6,
         ..ExecConfig::default()

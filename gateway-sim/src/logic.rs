@@ -476,6 +476,15 @@ impl CellLogic {
                     self.lowered_z
                 };
                 let target = [cmd.x, cmd.y, z];
+                // A keepalive (the line in force re-sent: same target and
+                // speed) continues it: its reference is not pulled back to
+                // a pusher that lags it (decision 2).
+                if let Some(Motion::Line { target: t, speed, at }) = self.motion
+                    && t == target
+                    && speed == cmd.speed
+                {
+                    return Ok(Some(Motion::Line { target, speed, at }));
+                }
                 let there = (cmd.x - p[0]).hypot(cmd.y - p[1]) <= 1e-9;
                 Ok((!there).then_some(Motion::Line {
                     target,

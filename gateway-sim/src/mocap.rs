@@ -276,7 +276,12 @@ mod tests {
         let a = delays(&base);
         let b = delays(&jittery);
         // The last few jittered samples may still be queued at the end.
-        assert!(a.len() >= b.len() && a.len() <= b.len() + 2, "{} vs {}", a.len(), b.len());
+        assert!(
+            a.len() >= b.len() && a.len() <= b.len() + 2,
+            "{} vs {}",
+            a.len(),
+            b.len()
+        );
         // Same noise, same order.
         assert!(a.iter().zip(&b).all(|(x, y)| x.0 == y.0));
         assert!(a.iter().all(|(_, d)| (d - 0.01).abs() < 1.5e-3));

@@ -392,39 +392,17 @@ impl World {
         arrived
     }
 
-    /// One step of the pusher as the cell's command `logic` drives it:
-    /// the logic moves the reference, the pusher follows it. With a
-    /// lagging drive the logic's completion (its `moving` going false) is
-    /// held until the *actual* pusher is within [`ARRIVAL_TOLERANCE_M`] of
-    /// the target and slower than [`ARRIVAL_SPEED`]. When the logic stops
-    /// a motion by itself (HALT, timeout, rejection, fault) the reference
-    /// is put where the pusher is, so a PD pusher brakes there.
+    /// One step of the pusher as the cell's command `logic` drives it: the
+    /// logic is given the *actual* pusher position and returns the
+    /// reference (its own straight line at the commanded speed, or where it
+    /// holds); the pusher follows the reference, exactly or through the PD
+    /// law. The logic judges completion on the actual position (within
+    /// 1 mm of the target and slower than 5 mm/s, docs/cell-protocol.md),
+    /// starts a new line where the pusher actually is, and holds where it
+    /// was when a motion stops, so a PD pusher brakes there.
     pub fn step_with(&mut self, logic: &mut CellLogic) {
-        let dt = self.config.dt;
-        if !logic.moving() {
-            if self.line_active {
-                self.hold_pusher();
-                self.line_active = false;
-            }
-            self.step_to(self.pusher_ref);
-            return;
-        }
-        self.line_active = true;
-        let reference = self.pusher_ref;
-        let next = if self.pusher_lags() {
-            let mut probe = logic.clone();
-            let next = probe.next_pusher(reference, dt);
-            if probe.moving() || self.pusher_settled_at(next) {
-                *logic = probe;
-            }
-            next
-        } else {
-            logic.next_pusher(reference, dt)
-        };
-        if !logic.moving() {
-            self.line_active = false;
-        }
-        self.step_to(next);
+        let reference = logic.next_pusher(self.pusher_pos, self.config.dt);
+        self.step_to(reference);
     }
 
     /// Tells the pusher drive that the logic accepted `cmd` (`was_moving`:

@@ -404,10 +404,11 @@ fn a_pd_pusher_starts_new_lines_where_it_is_and_brakes_on_halt() {
     // within a few mm (v·kv/kp = 5 mm is the PD's own scale).
     let at_halt = w.pusher_position();
     accept(&mut w, &mut l, &cmd(3, CommandMode::Halt, 0.0, 0.0, 0.0));
-    assert!(!l.moving());
     for _ in 0..480 {
         w.step_with(&mut l);
     }
+    // `moving` is false once the pusher is still (docs/cell-protocol.md).
+    assert!(!l.moving());
     let rest = w.pusher_position();
     let coast = (rest[0] - at_halt[0]).hypot(rest[1] - at_halt[1]);
     eprintln!("coasted {:.2} mm after HALT", coast * 1e3);
