@@ -268,7 +268,7 @@ mod tests {
                     m.measure([0.0; 3], t);
                 }
                 while let Some(s) = m.pop_due(t) {
-                    out.push((s.clone(), t - s.stamp));
+                    out.push((s, t - s.stamp));
                 }
             }
             out
@@ -276,7 +276,12 @@ mod tests {
         let a = delays(&base);
         let b = delays(&jittery);
         // The last few jittered samples may still be queued at the end.
-        assert!(a.len() >= b.len() && a.len() <= b.len() + 2, "{} vs {}", a.len(), b.len());
+        assert!(
+            a.len() >= b.len() && a.len() <= b.len() + 2,
+            "{} vs {}",
+            a.len(),
+            b.len()
+        );
         // Same noise, same order.
         assert!(a.iter().zip(&b).all(|(x, y)| x.0 == y.0));
         assert!(a.iter().all(|(_, d)| (d - 0.01).abs() < 1.5e-3));
@@ -284,7 +289,7 @@ mod tests {
         let lo = ds.iter().cloned().fold(f64::INFINITY, f64::min);
         let hi = ds.iter().cloned().fold(0.0, f64::max);
         let mean = ds.iter().sum::<f64>() / ds.len() as f64;
-        assert!(lo >= 0.01 - 1e-9 && lo < 0.0115, "min delay {lo}");
+        assert!((0.01 - 1e-9..0.0115).contains(&lo), "min delay {lo}");
         assert!(hi > 0.0185 && hi < 0.0215, "max delay {hi}");
         assert!((mean - 0.0155).abs() < 0.0015, "mean delay {mean}");
     }

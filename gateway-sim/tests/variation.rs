@@ -334,7 +334,7 @@ fn a_pd_pusher_lags_by_kv_over_kp_times_v_and_completes_on_its_actual_position()
         while l.moving() {
             // Keepalives every 0.1 s, as the controller sends them: the
             // same target, a new seq. They must not reset the reference.
-            if steps > 0 && steps % 48 == 0 {
+            if steps > 0 && steps.is_multiple_of(48) {
                 accept(
                     &mut w,
                     &mut l,

@@ -109,7 +109,7 @@ fn move_once(drive: PusherDrive) -> (PusherState, f64, f64) {
         "moved on after completion: {done:?} → {later:?}"
     );
     within(STEP, "cell stop", move || cell.stop().unwrap());
-    (done.clone(), done.stamp - first.stamp, worst)
+    (done, done.stamp - first.stamp, worst)
 }
 
 #[test]

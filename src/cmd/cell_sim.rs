@@ -90,6 +90,15 @@ pub struct CellSimArgs {
     /// Physics steps per second.
     #[arg(long = "physics-hz", default_value = "480", value_parser = args::finite)]
     physics_hz: f64,
+    /// The physics variations (boxed: they would make every command's
+    /// arguments larger).
+    #[command(flatten)]
+    var: Box<VariationArgs>,
+}
+
+/// Physics that differ from the training simulator.
+#[derive(Args)]
+struct VariationArgs {
     /// Extra mocap delay per sample, uniform in [0, S] (s); samples keep their order.
     #[arg(long = "mocap-jitter", value_name = "S", default_value = "0", value_parser = args::finite)]
     mocap_jitter: f64,
@@ -191,7 +200,7 @@ pub fn run(a: CellSimArgs) -> Result<()> {
         noise_xy: a.mocap_noise_xy,
         noise_theta: a.mocap_noise_theta,
         latency_s: a.mocap_latency,
-        latency_jitter_s: a.mocap_jitter,
+        latency_jitter_s: a.var.mocap_jitter,
         drop_probability: a.mocap_drop,
         seed: a.seed,
     };
@@ -204,21 +213,21 @@ pub fn run(a: CellSimArgs) -> Result<()> {
         pusher_radius: a.pusher_radius,
         ..PhysicsConfig::default()
     };
-    if let Some(seed) = a.randomize {
+    if let Some(seed) = a.var.randomize {
         Variation::draw(seed).apply(&mut config.physics, &mut config.mocap);
     }
     let var = &mut config.physics.variation;
-    var.support_cell = a.support_cell;
-    if let Some([kp, kv]) = a.pusher_pd {
+    var.support_cell = a.var.support_cell;
+    if let Some([kp, kv]) = a.var.pusher_pd {
         var.drive = PusherDrive::Pd { kp, kv };
     }
-    if let Some(d) = a.com_offset {
+    if let Some(d) = a.var.com_offset {
         var.com_offset = d;
     }
-    if let Some([direction, strength]) = a.pressure {
+    if let Some([direction, strength]) = a.var.pressure {
         var.pressure = Some(PressureGradient { direction, strength });
     }
-    if let Some([amplitude, wavelength, direction, phase]) = a.table_friction_field {
+    if let Some([amplitude, wavelength, direction, phase]) = a.var.table_friction_field {
         var.friction_field = Some(FrictionField {
             amplitude,
             wavelength,
@@ -226,7 +235,7 @@ pub fn run(a: CellSimArgs) -> Result<()> {
             phase,
         });
     }
-    if a.frictionless {
+    if a.var.frictionless {
         config.physics.mu_pusher = 0.0;
     }
     // The configuration as one variation, to print it.

@@ -224,7 +224,9 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
             let (controller, object, make_selector) = (&controller, &object, &make_selector);
             let (cell_config, cell_session) = (&cell_config, &cell_session);
             let Some(seed) = a.randomize else {
-                let cell = &cells[i];
+                let Some(cell) = cells.get(i) else {
+                    continue;
+                };
                 s.spawn(move || {
                     let run = || -> Result<()> {
                         let id = cell.keys().cell_id.clone();
