@@ -38,10 +38,10 @@ pub struct CellCheckArgs {
 }
 
 pub fn run(a: CellCheckArgs) -> Result<()> {
-    if !(a.object_clearance > 0.0) {
+    if a.object_clearance <= 0.0 {
         bail!("--object-clearance: must be > 0, got {}", a.object_clearance);
     }
-    if !(a.speed > 0.0) {
+    if a.speed <= 0.0 {
         bail!("--speed: must be > 0, got {}", a.speed);
     }
     if a.rate_window_ms < 1500 {

@@ -253,7 +253,7 @@ impl Ctx {
                     describe(s)
                 )));
             }
-            Some(Ok(s.clone()))
+            Some(Ok(*s))
         };
         loop {
             let now = Instant::now();
@@ -280,7 +280,7 @@ impl Ctx {
                         .probe
                         .wait_state(sent, secs(0.5), |s| {
                             (s.last_command_seq >= last && !s.moving && cell_status(s.status) == CellStatus::Ready)
-                                .then(|| s.clone())
+                                .then_some(*s)
                         })
                         .unwrap_or(state);
                     let during = self.probe.between(|l| &l.states, sent, Instant::now());
@@ -321,9 +321,9 @@ impl Ctx {
         let sent = self.probe.send_seq(seq, mode, to[0], to[1], speed);
         let got = self.probe.wait_state(sent, secs(1.5), |s| {
             if s.rejected_seq == seq {
-                Some(Ok(s.clone()))
+                Some(Ok(*s))
             } else if s.last_command_seq >= seq {
-                Some(Err(s.clone()))
+                Some(Err(*s))
             } else {
                 None
             }

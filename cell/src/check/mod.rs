@@ -344,8 +344,13 @@ fn passive(cx: &mut ctx::Ctx) {
             Err(format!("the cell is in FAULT: {:?}", h.reason))
         } else {
             Ok(format!(
-                "{} heartbeats, seq increasing ({gaps} gaps: dropped in transit)",
-                hbs.len()
+                "{} heartbeats, seq increasing{}",
+                hbs.len(),
+                if gaps > 0 {
+                    format!(" ({gaps} seq gaps: lost in transit)")
+                } else {
+                    String::new()
+                }
             ))
         }
     };

@@ -42,16 +42,16 @@ fn setup(cx: &mut Ctx) -> Result<(), String> {
     let now = Instant::now().checked_sub(secs(60.0)).unwrap_or_else(Instant::now);
     let state = cx
         .probe
-        .wait_state(now, wait, |s| Some(s.clone()))
+        .wait_state(now, wait, |s| Some(*s))
         .map_err(|_| "no PusherState arrived".to_string())?;
     let mocap = cx
         .probe
-        .wait_for(|l| &l.mocap, now, wait, |m| Some(m.clone()))
+        .wait_for(|l| &l.mocap, now, wait, |m| Some(*m))
         .map_err(|_| "no MocapSample arrived".to_string())?;
     let state = cx.probe.latest_state().unwrap_or(state);
     let mocap = cx.probe.latest_mocap().unwrap_or(mocap);
     cx.probe.seq = state.last_command_seq;
-    cx.initial = Some((state, mocap.clone()));
+    cx.initial = Some((state, mocap));
     cx.v = cx.opts.speed.min(d.max_speed);
     let w = d.workspace.unwrap_or_default();
     let object = [mocap.x, mocap.y];
@@ -186,9 +186,9 @@ fn lower_halted(cx: &mut Ctx) -> Res {
         Err(last) => return Res::Fail(format!("expected LOWER seq {n} to be accepted; {}", last_seen(last))),
     }
     let (h, at) = cx.probe.send(CommandMode::Halt, 0.0, 0.0, 0.0);
-    let got = cx.probe.wait_state(at, secs(1.0), |s| {
-        (s.last_command_seq >= h && !s.moving).then(|| s.clone())
-    });
+    let got = cx
+        .probe
+        .wait_state(at, secs(1.0), |s| (s.last_command_seq >= h && !s.moving).then_some(*s));
     let s = match got {
         Ok(s) => s,
         Err(last) => {
@@ -505,9 +505,9 @@ fn halt(cx: &mut Ctx) -> Res {
         (cell_status(hb.status) == CellStatus::Halted && halt_cause(hb.halt_cause) == HaltCause::HaltCommand)
             .then_some(())
     });
-    let still = cx.probe.wait_state(at, secs(1.0), |s| {
-        (s.last_command_seq >= h && !s.moving).then(|| s.clone())
-    });
+    let still = cx
+        .probe
+        .wait_state(at, secs(1.0), |s| (s.last_command_seq >= h && !s.moving).then_some(*s));
     let s = match still {
         Ok(s) => s,
         Err(last) => {
@@ -565,7 +565,7 @@ fn lift_replaces_move(cx: &mut Ctx) -> Res {
     let (l, at) = cx.probe.send(CommandMode::Lift, 0.0, 0.0, 0.0);
     let accepted = cx
         .probe
-        .wait_state(at, secs(1.0), |s| (s.last_command_seq >= l).then(|| s.clone()));
+        .wait_state(at, secs(1.0), |s| (s.last_command_seq >= l).then_some(*s));
     let r = match accepted {
         Err(last) => Res::Fail(format!("expected LIFT seq {l} to be accepted; {}", last_seen(last))),
         Ok(p) => {

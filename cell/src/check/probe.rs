@@ -150,11 +150,11 @@ impl Probe {
     }
 
     pub fn latest_state(&self) -> Option<PusherState> {
-        self.log().states.last().map(|(_, s)| s.clone())
+        self.log().states.last().map(|(_, s)| *s)
     }
 
     pub fn latest_mocap(&self) -> Option<MocapSample> {
-        self.log().mocap.last().map(|(_, s)| s.clone())
+        self.log().mocap.last().map(|(_, s)| *s)
     }
 
     pub fn latest_heartbeat(&self) -> Option<Heartbeat> {

@@ -53,8 +53,8 @@ pub(crate) fn timeout(cx: &mut Ctx, duplicates: bool) -> Res {
             return None;
         }
         match cell_status(s.status) {
-            CellStatus::Halted | CellStatus::Fault => Some(Ok(s.clone())),
-            CellStatus::Ready if !s.moving => Some(Err(s.clone())),
+            CellStatus::Halted | CellStatus::Fault => Some(Ok(*s)),
+            CellStatus::Ready if !s.moving => Some(Err(*s)),
             _ => None,
         }
     };
@@ -128,7 +128,7 @@ pub(crate) fn reset(cx: &mut Ctx) -> Res {
     if !cx.opts.reset {
         return Res::Skip("disabled (--no-reset)".into());
     }
-    let Some((state0, mocap0)) = cx.initial.clone() else {
+    let Some((state0, mocap0)) = cx.initial else {
         return Res::Skip("no initial state".into());
     };
     let here = cx.here();
@@ -151,7 +151,7 @@ pub(crate) fn reset(cx: &mut Ctx) -> Res {
         from,
         secs(2.0),
         |m| {
-            samples.push(m.clone());
+            samples.push(*m);
             (samples.len() >= 10).then_some(())
         },
     );
