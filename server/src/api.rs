@@ -625,7 +625,10 @@ impl Api {
             .store
             .list_episodes(&req.task_id, req.page_size, &req.page_token)
             .await?;
-        let episodes = records.iter().map(crate::episodes::episode_out).collect::<Result<Vec<_>, _>>()?;
+        let episodes = records
+            .iter()
+            .map(crate::episodes::episode_out)
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(EpisodePage {
             episodes,
             next_page_token,

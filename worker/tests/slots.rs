@@ -205,30 +205,31 @@ async fn a_live_slot_is_leased_while_every_training_slot_is_busy() {
     assert!(!done.1);
     assert!(done.2.contains("no object L"), "{}", done.2);
 
-    let s = mock.0.lock().unwrap();
-    assert_eq!(s.stuck, TRAINING_SLOTS, "both training slots are still busy");
-    assert_eq!(s.completions.len(), 1, "no training task completed");
-    let live = pb::TaskKind::LiveEpisode as i32;
-    let live_lease = s.leases.iter().find(|l| l.2.as_deref() == Some("live-0")).unwrap();
-    assert_eq!(live_lease.0, "w/live");
-    assert_eq!(live_lease.1, vec![live]);
-    for (id, kinds, _) in &s.leases {
-        if id != "w/live" {
-            assert!(!kinds.contains(&live), "training slot {id} asked for live tasks");
+    {
+        let s = mock.0.lock().unwrap();
+        assert_eq!(s.stuck, TRAINING_SLOTS, "both training slots are still busy");
+        assert_eq!(s.completions.len(), 1, "no training task completed");
+        let live = pb::TaskKind::LiveEpisode as i32;
+        let live_lease = s.leases.iter().find(|l| l.2.as_deref() == Some("live-0")).unwrap();
+        assert_eq!(live_lease.0, "w/live");
+        assert_eq!(live_lease.1, vec![live]);
+        for (id, kinds, _) in &s.leases {
+            if id != "w/live" {
+                assert!(!kinds.contains(&live), "training slot {id} asked for live tasks");
+            }
         }
+        let trained_on: Vec<&str> = s
+            .leases
+            .iter()
+            .filter(|l| l.2.as_deref().is_some_and(|t| t.starts_with("train")))
+            .map(|l| l.0.as_str())
+            .collect();
+        assert_eq!(trained_on.len(), TRAINING_SLOTS);
+        assert!(
+            trained_on.contains(&"w") && trained_on.contains(&"w/1"),
+            "{trained_on:?}"
+        );
     }
-    let trained_on: Vec<&str> = s
-        .leases
-        .iter()
-        .filter(|l| l.2.as_deref().is_some_and(|t| t.starts_with("train")))
-        .map(|l| l.0.as_str())
-        .collect();
-    assert_eq!(trained_on.len(), TRAINING_SLOTS);
-    assert!(
-        trained_on.contains(&"w") && trained_on.contains(&"w/1"),
-        "{trained_on:?}"
-    );
-    drop(s);
 
     let _ = stop_tx.send(());
     tokio::time::timeout(Duration::from_secs(10), worker)
