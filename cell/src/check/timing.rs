@@ -131,6 +131,10 @@ pub(crate) fn reset(cx: &mut Ctx) -> Res {
     let Some((state0, mocap0)) = cx.initial else {
         return Res::Skip("no initial state".into());
     };
+    // Nothing of ours may still be in flight when the reset lands: commands
+    // and resets travel on different keys, which zenoh does not order.
+    cx.stop();
+    std::thread::sleep(secs(0.1));
     let here = cx.here();
     let pose = [mocap0.x, mocap0.y, wrap(mocap0.theta + 0.1)];
     let r = CellReset {
