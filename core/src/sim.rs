@@ -77,6 +77,29 @@ pub struct Randomization {
     pub h_scale: Option<[f64; 2]>,
 }
 
+impl PoseNoise {
+    /// A lab's motion capture: 0.5 mm and 2 mrad (the cells' default
+    /// noise, docs/cell-protocol.md).
+    pub const MOCAP: PoseNoise = PoseNoise {
+        sigma_xy: 0.0005,
+        sigma_theta: 0.002,
+    };
+}
+
+impl Randomization {
+    /// Domain randomisation for training policies that must hold on
+    /// physics we did not write: μ_c from 0.3 to 0.9 around Table 3's 0.6
+    /// (the range `cell-sim --randomize` draws the pusher's friction from),
+    /// and h from 0.6× to 1.6× the object's (the range the on-line
+    /// estimator is tested over, tests/estimate.rs: the support pressure
+    /// and table friction a lab's table has move the limit surface's
+    /// ratio).
+    pub const DOMAIN: Randomization = Randomization {
+        mu_c: Some([0.3, 0.9]),
+        h_scale: Some([0.6, 1.6]),
+    };
+}
+
 /// Simulator settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SimConfig {

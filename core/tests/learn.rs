@@ -112,15 +112,34 @@ fn q_targets_on_a_hand_built_batch() {
     let terminal = [false, false, true];
     let next_online = [0.0, 1.0, 4.0, 3.0, 9.0, 9.0];
     let next_target = [3.0, 7.0, 5.0, 2.0, 50.0, 50.0];
-    let y = q_targets(&rewards, &terminal, &next_online, &next_target, 2, 0.9, true);
+    let all = [u64::MAX; 3];
+    let y = q_targets(&rewards, &terminal, &all, &next_online, &next_target, 2, 0.9, true);
     assert_eq!(y, vec![1.0 + 0.9 * 7.0, -1.0 + 0.9 * 5.0, 100.0]);
     // Double DQN differs from max over the target where the nets disagree.
     let next_online = [1.0, 0.0, 4.0, 3.0, 9.0, 9.0];
-    let y = q_targets(&rewards, &terminal, &next_online, &next_target, 2, 0.9, true);
+    let y = q_targets(&rewards, &terminal, &all, &next_online, &next_target, 2, 0.9, true);
     assert_eq!(y[0], 1.0 + 0.9 * 3.0);
-    let y = q_targets(&rewards, &terminal, &next_online, &next_target, 2, 0.9, false);
+    let y = q_targets(&rewards, &terminal, &all, &next_online, &next_target, 2, 0.9, false);
     assert_eq!(y[0], 1.0 + 0.9 * 7.0);
     assert_eq!(y[2], 100.0, "terminal transitions do not bootstrap");
+    // The argmax is over the points feasible in s': row 0 with only
+    // action 1 feasible takes it even where the nets prefer action 0; a
+    // next state with none feasible (the episode aborts) does not bootstrap.
+    let masks = [0b10, 0b00, u64::MAX];
+    let y = q_targets(&rewards, &terminal, &masks, &next_online, &next_target, 2, 0.9, true);
+    assert_eq!(y[0], 1.0 + 0.9 * 7.0);
+    assert_eq!(y[1], -1.0, "no feasible point in s': no bootstrap");
+    let y = q_targets(
+        &rewards,
+        &terminal,
+        &[0b01, 0b10, 0],
+        &next_online,
+        &next_target,
+        2,
+        0.9,
+        false,
+    );
+    assert_eq!(y[..2], [1.0 + 0.9 * 3.0, -1.0 + 0.9 * 2.0]);
 }
 
 #[test]

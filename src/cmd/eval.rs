@@ -96,7 +96,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&v)?);
     } else {
         println!(
-            "{} with {}: success {:.3} over {} episodes; decisions mean {:.1} p90 {:.0}; switches {:.1}; path {:.3} m; angle path {:.2} rad; sim time {:.1} s; wall {:.3} s per episode; {} out of workspace",
+            "{} with {}: success {:.3} over {} episodes; decisions mean {:.1} p90 {:.0}; switches {:.1}; path {:.3} m; angle path {:.2} rad; sim time {:.1} s; wall {:.3} s per episode; {} out of workspace, {} at the decision limit, {} aborted",
             object.name(),
             selector_name,
             summary.success_rate,
@@ -108,8 +108,19 @@ pub fn run(a: EvalArgs) -> Result<()> {
             summary.angle_path.mean,
             summary.sim_time_s.mean,
             summary.wall_time_s.mean,
-            summary.out_of_workspace
+            summary.out_of_workspace,
+            summary.decision_limit,
+            summary.aborted
         );
+        for (i, e) in episodes.iter().enumerate().filter(|(_, e)| e.abort_reason.is_some()) {
+            println!(
+                "  episode {i} from ({:.4}, {:.4}, {:.3}) aborted: {}",
+                e.start[0],
+                e.start[1],
+                e.start[2],
+                e.abort_reason.as_deref().unwrap_or_default()
+            );
+        }
     }
     if !a.json {
         for (name, b) in &baselines {

@@ -15,7 +15,7 @@
 //! starts), so the same SEED gives the same labs whatever the number of
 //! cells; the drawn variation is printed with each episode.
 
-use super::common::{ExecArgs, model_or_selector};
+use super::common::{ExecArgs, ToleranceArgs, model_or_selector, tolerance_json};
 use crate::args;
 use anyhow::{Context, Result, anyhow};
 use clap::Args;
@@ -77,8 +77,13 @@ pub struct LiveEvalArgs {
     /// 0.6 m workspace, starts in the core's 0.5 m one.
     #[arg(long, value_name = "SIDE", value_parser = crate::args::finite)]
     table: Option<f64>,
+    /// The goal of every episode, X,Y,THETA (m, m, rad).
+    #[arg(long, value_name = "X,Y,THETA", value_parser = args::pose, default_value = "0,0,0")]
+    goal: Pose,
     #[command(flatten)]
     exec: ExecArgs,
+    #[command(flatten)]
+    tolerance: ToleranceArgs,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -89,13 +94,17 @@ struct Outcome {
     variation: Option<Variation>,
     case: String,
     start: [f64; 3],
+    /// Declared by the controller, on mocap.
     success: bool,
+    /// Judged on the cell's true final pose with the same tolerances.
+    true_success: bool,
     end: String,
     abort_reason: Option<String>,
     decisions: usize,
     path_length: f64,
     wall_time_s: f64,
     final_error_mm: f64,
+    final_angle_error_deg: f64,
     latencies: Vec<Duration>,
     parts: Vec<[Duration; 3]>,
 }
@@ -106,6 +115,8 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
     }
     let object = args::load_object(&a.object)?;
     let mut config = a.exec.config()?;
+    a.tolerance.apply(&mut config);
+    let goal = a.goal;
     let table = match a.table {
         Some(side) if side > 0.0 && side <= 10.0 => {
             let h = side / 2.0;
@@ -147,12 +158,25 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
     let eval = EvalConfig {
         episodes: a.random,
         seed: a.seed,
+        goal,
         ..EvalConfig::default()
     };
-    for (i, (p, _)) in starts(&exec, &eval).into_iter().enumerate() {
+    for (i, (p, _)) in starts(&exec, &eval)?.into_iter().enumerate() {
         cases.push_back((CANONICAL_CASES.len() + i, format!("random-{i}"), p.as_array()));
     }
     let total = cases.len();
+    // The cell's true final pose against the goal: (position m, angle rad).
+    let true_error = |truth: [f64; 3]| {
+        let d = Pose::new(truth[0], truth[1], truth[2]);
+        (
+            (d.x - goal.x).hypot(d.y - goal.y),
+            switchpush_core::geometry::wrap_angle(d.theta - goal.theta).abs(),
+        )
+    };
+    let truly_at_goal = |truth: [f64; 3]| {
+        let (p, t) = true_error(truth);
+        p <= config.goal_position && t <= config.goal_angle
+    };
     let cases = Arc::new(Mutex::new(cases));
 
     // The cells on one session listening on loopback; the controller on another.
@@ -260,8 +284,7 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                             // Fresh samples after the reset.
                             std::thread::sleep(Duration::from_millis(50));
                             let mut sel = make_selector(n)?;
-                            let e =
-                                run_live_episode(&mut link, object, Pose::new(0.0, 0.0, 0.0), sel.as_mut(), config)?;
+                            let e = run_live_episode(&mut link, object, goal, sel.as_mut(), config)?;
                             let truth = cell.true_pose();
                             let ep = e.episode;
                             results.lock().map_err(|_| anyhow!("poisoned"))?.push(Outcome {
@@ -270,12 +293,14 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                                 case,
                                 start,
                                 success: ep.success,
+                                true_success: truly_at_goal(truth),
                                 end: format!("{:?}", ep.end),
                                 abort_reason: ep.abort_reason.clone(),
                                 decisions: ep.decisions,
                                 path_length: ep.path_length,
                                 wall_time_s: ep.wall_time_s,
-                                final_error_mm: truth[0].hypot(truth[1]) * 1e3,
+                                final_error_mm: true_error(truth).0 * 1e3,
+                                final_angle_error_deg: true_error(truth).1.to_degrees(),
                                 latencies: e.latencies,
                                 parts: e.latency_parts,
                             });
@@ -314,7 +339,7 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                             anyhow::bail!("cell {id}: did not start");
                         }
                         let mut sel = make_selector(index as u64 + 1)?;
-                        let e = run_live_episode(&mut link, object, Pose::new(0.0, 0.0, 0.0), sel.as_mut(), config);
+                        let e = run_live_episode(&mut link, object, goal, sel.as_mut(), config);
                         let truth = cell.true_pose();
                         drop(link);
                         cell.stop().with_context(|| format!("stopping cell {id}"))?;
@@ -326,12 +351,14 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                             case,
                             start,
                             success: ep.success,
+                            true_success: truly_at_goal(truth),
                             end: format!("{:?}", ep.end),
                             abort_reason: ep.abort_reason.clone(),
                             decisions: ep.decisions,
                             path_length: ep.path_length,
                             wall_time_s: ep.wall_time_s,
-                            final_error_mm: truth[0].hypot(truth[1]) * 1e3,
+                            final_error_mm: true_error(truth).0 * 1e3,
+                            final_angle_error_deg: true_error(truth).1.to_degrees(),
                             latencies: e.latencies,
                             parts: e.latency_parts,
                         });
@@ -366,15 +393,23 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
         )
     };
     let (wake, compute, publish) = (part(0), part(1), part(2));
-    let group = |canonical: bool| -> (usize, usize) {
+    let group = |canonical: bool| -> (usize, usize, usize) {
         let g: Vec<&Outcome> = results
             .iter()
             .filter(|r| r.case.starts_with("random") != canonical)
             .collect();
-        (g.iter().filter(|r| r.success).count(), g.len())
+        (
+            g.iter().filter(|r| r.success).count(),
+            g.iter().filter(|r| r.true_success).count(),
+            g.len(),
+        )
     };
-    let (cs, cn) = group(true);
-    let (rs, rn) = group(false);
+    let (cs, cts, cn) = group(true);
+    let (rs, rts, rn) = group(false);
+    // Declared a success the cell's true pose does not bear out.
+    let false_declared = results.iter().filter(|r| r.success && !r.true_success).count();
+    let n = results.len();
+    let true_rate = (cts + rts) as f64 / n.max(1) as f64;
     if a.json {
         let v = json!({
             "object": object.name(),
@@ -384,15 +419,21 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
             "randomize": a.randomize,
             "frictionless": a.frictionless,
             "workspace": table.map(|w| [w.x_min, w.x_max, w.y_min, w.y_max]),
-            "canonical": {"successes": cs, "episodes": cn},
-            "random": {"successes": rs, "episodes": rn, "success_rate": rs as f64 / rn.max(1) as f64},
+            "goal": goal.as_array(),
+            "tolerance": tolerance_json(&config),
+            "canonical": {"successes": cs, "true_successes": cts, "episodes": cn},
+            "random": {"successes": rs, "true_successes": rts, "episodes": rn, "success_rate": rs as f64 / rn.max(1) as f64},
+            "true_success_rate": true_rate,
+            "false_declared_successes": false_declared,
+            "false_declared_rate": false_declared as f64 / n.max(1) as f64,
             "latency_us": latency,
             "latency_parts_us": {"arrival_to_measure": wake, "measure_to_publish": compute, "publish": publish},
             "wall_time_s": wall,
             "episodes": results.iter().map(|r| json!({
-                "case": r.case, "start": r.start, "success": r.success, "end": r.end,
+                "case": r.case, "start": r.start, "success": r.success, "true_success": r.true_success, "end": r.end,
                 "abort_reason": r.abort_reason, "decisions": r.decisions, "path_length": r.path_length,
                 "wall_time_s": r.wall_time_s, "final_error_mm": r.final_error_mm,
+                "final_angle_error_deg": r.final_angle_error_deg,
                 "variation": r.variation.as_ref().map(variation_json),
             })).collect::<Vec<_>>(),
         });
@@ -400,22 +441,35 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
     } else {
         for r in &results {
             println!(
-                "{:<10} from ({:+.3}, {:+.3}, {:+.2}): {:<7} {:>2} decisions, path {:.3} m, {:>5.1} s, final {:.1} mm{}",
+                "{:<10} from ({:+.3}, {:+.3}, {:+.2}): {:<7}{} {:>2} decisions, path {:.3} m, {:>5.1} s, true final {:.1} mm {:.2}°{}",
                 r.case,
                 r.start[0],
                 r.start[1],
                 r.start[2],
                 if r.success { "success" } else { "FAILED" },
+                match (r.success, r.true_success) {
+                    (true, false) => " (NOT true)",
+                    (false, true) => " (true at goal)",
+                    _ => "",
+                },
                 r.decisions,
                 r.path_length,
                 r.wall_time_s,
                 r.final_error_mm,
+                r.final_angle_error_deg,
                 r.abort_reason.as_ref().map(|x| format!(" ({x})")).unwrap_or_default()
             );
             if let Some(v) = &r.variation {
                 println!("           physics: {}", v.summary());
             }
         }
+        println!(
+            "{}: declared canonical {cs}/{cn}, random {rs}/{rn}; true {}/{n} ({true_rate:.3}) at {:.1} mm / {:.2}°, declared but not true {false_declared}",
+            object.name(),
+            cts + rts,
+            config.goal_position * 1e3,
+            config.goal_angle.to_degrees()
+        );
         println!(
             "{}: canonical {cs}/{cn}, random {rs}/{rn} ({:.3}); command latency over {} commands: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} cells, wall {:.0} s",
             object.name(),

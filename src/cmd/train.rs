@@ -78,6 +78,12 @@ pub struct TrainArgs {
     /// Seed of the final evaluation's starts.
     #[arg(long = "eval-seed", default_value_t = 7)]
     eval_seed: u64,
+    /// Domain randomisation: every training episode's simulator draws μ_c
+    /// from 0.3–0.9 and h from 0.6–1.6× the object's, and measures with
+    /// 0.5 mm / 2 mrad noise, so the policy's choices hold when the model
+    /// is off (recorded in the model file; its evaluations run the same way).
+    #[arg(long)]
+    randomize: bool,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
@@ -185,7 +191,11 @@ impl LoopHooks for Hooks<'_> {
 
 pub fn run(a: TrainArgs) -> Result<()> {
     let object = args::load_object(&a.object)?;
-    let exec = a.exec.config()?;
+    let mut exec = a.exec.config()?;
+    if a.randomize {
+        exec.sim.randomization = switchpush_core::sim::Randomization::DOMAIN;
+        exec.sim.noise = switchpush_core::sim::PoseNoise::MOCAP;
+    }
     let config = train_config(&a)?;
     if a.epochs == Some(0) {
         bail!("--epochs: must be at least 1");

@@ -396,7 +396,7 @@ fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Optio
     };
     // `eval::evaluate`, one episode at a time so each is reported.
     let mut episodes = Vec::with_capacity(config.episodes);
-    for (start, seed) in eval::starts(&exec, &config) {
+    for (start, seed) in eval::starts(&exec, &config).map_err(|e| format!("{e}"))? {
         if job.cancelled() {
             return Err("cancelled".into());
         }

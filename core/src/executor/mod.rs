@@ -266,6 +266,33 @@ impl Executor {
         .is_some()
     }
 
+    /// Whether an episode may start from `pose`: the whole footprint on the
+    /// table (inside the workspace) and every push point's approach inside
+    /// it, so that no side of the object starts out of the pusher's reach.
+    /// Evaluation and training draw their random starts from these poses
+    /// (an object hanging over the table's edge is not a start a lab has).
+    pub fn start_is_reachable(&self, pose: Pose) -> bool {
+        let ws = self.config.sim.workspace;
+        let on_table = self.object.polygon().vertices().iter().all(|v| {
+            let w = pose.to_world(*v);
+            ws.contains(w.x, w.y)
+        });
+        on_table
+            && feasibility::judge(&FeasibilityInput {
+                object: &self.object,
+                pusher_radius: self.config.sim.pusher_radius.unwrap_or(self.object.pusher_radius()),
+                clearance: self.config.approach_clearance,
+                workspace: ws,
+                mode: RelocationMode::default(),
+                pose,
+                pusher: None,
+                stalls: &StallMemory::default(),
+            })
+            .mask()
+            .iter()
+            .all(|&ok| ok)
+    }
+
     /// The pose one round from point `id` ends at under the nominal model,
     /// starting from `pose` with the pusher already at the point.
     pub fn lookahead(&self, pose: Pose, goal: Pose, id: u32) -> Result<Pose, ExecError> {

@@ -135,7 +135,8 @@ pub struct TrainConfig {
     pub huber_delta: f64,
     /// The goal pose of every training episode (x, y, θ).
     pub goal: [f64; 3],
-    /// Training starts keep this far inside the workspace (m).
+    /// Training start centres keep this far inside the workspace (m), on
+    /// top of the reachability every start has (`eval::draw_start`).
     pub start_margin: f64,
     /// Input scale (Δx, Δy, Δθ); `None`: half the workspace extents and π.
     pub state_scale: Option<[f64; 3]>,
@@ -161,7 +162,7 @@ impl Default for TrainConfig {
             double_q: true,
             huber_delta: 1.0,
             goal: [0.0; 3],
-            start_margin: 0.05,
+            start_margin: 0.0,
             state_scale: None,
             targets: Targets::default(),
         }

@@ -42,8 +42,9 @@
 //! update every [`TrainConfig::target_update`] gradient steps.
 //!
 //! **Epoch**: [`TrainConfig::episodes_per_epoch`] (10) training episodes,
-//! each from a fresh uniform random start (the workspace shrunk by
-//! [`TrainConfig::start_margin`] on every side, θ uniform) to the goal, with
+//! each from a fresh uniform random start (`eval::draw_start`: the footprint
+//! on the table and every push point's approach inside the workspace, θ
+//! uniform) to the goal, with
 //! ε-greedy exploration at the epoch's ε, and
 //! [`TrainConfig::updates_per_step`] gradient updates after every MDP step
 //! once the replay buffer holds [`TrainConfig::warmup`] transitions. ε falls
@@ -120,7 +121,7 @@ pub enum LearnError {
         expected: String,
         actual: String,
     },
-    #[error("{path}: {what} version {found} is not supported (this build reads version {supported})")]
+    #[error("{path}: {what} version {found} is not supported (this build reads versions 1 to {supported})")]
     Version {
         path: String,
         what: &'static str,

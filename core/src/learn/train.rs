@@ -3,7 +3,7 @@
 
 use super::model::{ModelFile, ObjectMeta, QPolicy, sha256_hex, write_atomic};
 use super::net::{Mlp, QNet, argmax, masked_argmax, to_vec};
-use super::replay::{ReplayBuffer, Transition};
+use super::replay::{self, ReplayBuffer, Transition};
 use super::reward::{self, StepOutcome};
 use super::{LearnError, OptimConfig, OptimizerKind, TrainConfig, bad, state_features};
 use crate::eval::{self, EvalConfig};
@@ -26,7 +26,9 @@ use std::time::Instant;
 /// The first word of a checkpoint file.
 pub const CHECKPOINT_FORMAT: &str = "switchpush-dqn-checkpoint";
 /// The checkpoint version this build writes and reads.
-pub const CHECKPOINT_VERSION: u32 = 1;
+/// Version 2 added the next-state feasibility mask to replay records;
+/// version 1 checkpoints are read with every point feasible.
+pub const CHECKPOINT_VERSION: u32 = 2;
 
 /// A greedy evaluation of the current policy on held-out starts.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -124,11 +126,16 @@ pub struct TrainingMetrics {
 
 /// Double-DQN (or DQN) targets for a batch: `y_i = r_i` for terminal
 /// transitions, else `r_i + γ Q_target(s′_i, a*_i)` with `a*_i = argmax_c
-/// Q_online(s′_i, c)` (`double_q`) or `argmax_c Q_target(s′_i, c)`.
+/// Q_online(s′_i, c)` (`double_q`) or `argmax_c Q_target(s′_i, c)`, the
+/// argmax over the points feasible in s′ (`next_masks`, bit c; the policy
+/// can choose no other there). A next state with no feasible point ends
+/// the episode (aborted), so it does not bootstrap either.
 /// `next_online`, `next_target`: row-major `[batch][actions]`.
+#[allow(clippy::too_many_arguments)]
 pub fn q_targets(
     rewards: &[f32],
     terminal: &[bool],
+    next_masks: &[u64],
     next_online: &[f32],
     next_target: &[f32],
     actions: usize,
@@ -144,15 +151,17 @@ pub fn q_targets(
             }
             let row = |v: &[f32]| -> Vec<f32> { v.get(i * actions..(i + 1) * actions).unwrap_or(&[]).to_vec() };
             let t = row(next_target);
-            if t.is_empty() {
-                return r;
-            }
+            let bits = next_masks.get(i).copied().unwrap_or(replay::ALL_FEASIBLE);
+            let mask: Vec<bool> = (0..t.len()).map(|c| c < 64 && bits >> c & 1 == 1).collect();
             let a = if double_q {
-                argmax(&row(next_online))
+                masked_argmax(&row(next_online), &mask)
             } else {
-                argmax(&t)
+                masked_argmax(&t, &mask)
             };
-            r + gamma * t.get(a).copied().unwrap_or(0.0)
+            match a {
+                Some(a) => r + gamma * t.get(a).copied().unwrap_or(0.0),
+                None => r,
+            }
         })
         .collect()
 }
@@ -378,18 +387,11 @@ impl Trainer {
         Ok(())
     }
 
-    /// A random start pose and simulator seed from the trainer's RNG.
-    fn draw_start(&mut self) -> (Pose, u64) {
-        let ws = self.exec.config().sim.workspace;
-        let m = self.config.start_margin;
-        let coord = |lo: f64, hi: f64, rng: &mut ChaCha8Rng| {
-            let (a, b) = (lo + m, hi - m);
-            if b > a { rng.random_range(a..b) } else { (lo + hi) / 2.0 }
-        };
-        let x = coord(ws.min[0], ws.max[0], &mut self.rng);
-        let y = coord(ws.min[1], ws.max[1], &mut self.rng);
-        let t = self.rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-        (Pose::new(x, y, t), self.rng.random::<u64>())
+    /// A random start pose (`eval::draw_start`: reachable, on the table)
+    /// and simulator seed from the trainer's RNG.
+    fn draw_start(&mut self) -> Result<(Pose, u64), LearnError> {
+        let pose = eval::draw_start(&self.exec, self.config.start_margin, &mut self.rng)?;
+        Ok((pose, self.rng.random::<u64>()))
     }
 
     /// One gradient update on a sampled batch; returns the loss.
@@ -418,9 +420,11 @@ impl Trainer {
         let next_target: Vec<f32> = batch.iter().flat_map(|t| self.target.forward(&t.next)).collect();
         let rewards: Vec<f32> = batch.iter().map(|t| t.reward).collect();
         let terminal: Vec<bool> = batch.iter().map(|t| t.terminal).collect();
+        let masks: Vec<u64> = batch.iter().map(|t| t.next_mask).collect();
         let y = q_targets(
             &rewards,
             &terminal,
+            &masks,
             &next_online,
             &next_target,
             n,
@@ -461,7 +465,7 @@ impl Trainer {
         let (mut q_sum, mut q_n) = (0.0f64, 0usize);
         let episodes = self.config.episodes_per_epoch;
         for _ in 0..episodes {
-            let (start, sim_seed) = self.draw_start();
+            let (start, sim_seed) = self.draw_start()?;
             let t0 = Instant::now();
             let mut run = self.exec.start(start, goal, sim_seed, false)?;
             env_s += t0.elapsed().as_secs_f64();
@@ -508,6 +512,7 @@ impl Trainer {
                     reward: r.total as f32,
                     next: state_features(&next, &goal, &self.scale),
                     terminal: r.terminal,
+                    next_mask: replay::mask_bits(&run.feasibility().mask()),
                 });
                 self.env_steps += 1;
                 if self.replay.len() >= self.config.warmup.max(1) {
@@ -616,7 +621,7 @@ impl Trainer {
             start_margin: self.config.start_margin,
         };
         let (mut run_n, mut ok, mut failures, mut decisions, mut aborted) = (0, 0, 0, 0, false);
-        for (start, s) in eval::starts(&self.exec, &config) {
+        for (start, s) in eval::starts(&self.exec, &config)? {
             let run = self.exec.start(start, config.goal, s, false)?;
             let e = self.exec.run_to_end(run, &mut policy)?;
             run_n += 1;
@@ -770,7 +775,7 @@ impl Trainer {
         if b.format != CHECKPOINT_FORMAT {
             return Err(fmt(format!("format is {:?}", b.format)));
         }
-        if b.version != CHECKPOINT_VERSION {
+        if !(1..=CHECKPOINT_VERSION).contains(&b.version) {
             return Err(LearnError::Version {
                 path: origin,
                 what: "checkpoint",
@@ -803,7 +808,15 @@ impl Trainer {
         t.acting = Mlp::from_burn(t.online())?;
         t.acting_fresh = true;
         let actions = t.exec.object().push_points().len();
-        t.replay = ReplayBuffer::from_bytes(b.replay_capacity, b.replay_next, &unhex("replay", &b.replay)?, actions)?;
+        // Version 1 replay records have no next-state masks.
+        let with_masks = b.version >= 2;
+        t.replay = ReplayBuffer::from_bytes(
+            b.replay_capacity,
+            b.replay_next,
+            &unhex("replay", &b.replay)?,
+            actions,
+            with_masks,
+        )?;
         let seed: [u8; 32] = unhex("rng.seed", &b.rng.seed)?
             .try_into()
             .map_err(|_| fmt("rng.seed: expected 32 bytes".into()))?;

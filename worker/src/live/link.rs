@@ -558,44 +558,61 @@ impl CellLink {
     /// The cell's word on the motion command we wait for: `Some(reason)`
     /// when its own command timeout halted it (recoverable); an abort when
     /// it rejected our command or halted for a reason we did not give.
+    ///
+    /// The pusher state tells the outcome, the heartbeat carries the
+    /// reason, and the two travel on different keys (§12: zenoh does not
+    /// order them), so the reason is taken from the first heartbeat that
+    /// reports the same outcome (the same halt cause), waited for up to the
+    /// heartbeat hold limit. The cell has halted itself already; our HALT
+    /// (in the abort) goes after, since it replaces the cell's reason.
     fn check_command_outcome(&mut self) -> Result<Option<String>, PlantError> {
         let (Some((seq, mode)), Some((p, _))) = (self.awaiting, &self.pusher) else {
             return Ok(None);
         };
         let (rejected, accepted) = (p.rejected_seq, p.last_command_seq);
         if rejected >= seq {
-            let reason = format!(
-                "cell rejected command seq {rejected} ({}): {}",
-                mode.as_str_name(),
-                self.heartbeat_reason()
-            );
+            let why = self.reason_when(|h| h.rejected_seq >= seq && h.halt_cause == HaltCause::Rejected as i32);
+            let reason = format!("cell rejected command seq {rejected} ({}): {why}", mode.as_str_name());
             return Err(self.abort(reason));
         }
         if accepted < seq || self.status() != CellStatus::Halted {
             return Ok(None);
         }
-        if self.halt_cause() == HaltCause::CommandTimeout {
+        let cause = self.halt_cause() as i32;
+        let halted = move |h: &Heartbeat| h.status == CellStatus::Halted as i32 && h.halt_cause == cause;
+        if cause == HaltCause::CommandTimeout as i32 {
             self.settle_command();
-            let reason = format!(
-                "the cell's command timeout halted {}: {}",
-                mode.as_str_name(),
-                self.heartbeat_reason()
-            );
+            let why = self.reason_when(halted);
+            let reason = format!("the cell's command timeout halted {}: {why}", mode.as_str_name());
             tracing::warn!(cell = %self.keys.cell_id, "{reason}");
             return Ok(Some(reason));
         }
-        let reason = format!(
-            "halted by the cell during {}: {}",
-            mode.as_str_name(),
-            self.heartbeat_reason()
-        );
+        let why = self.reason_when(halted);
+        let reason = format!("halted by the cell during {}: {why}", mode.as_str_name());
         Err(self.abort(reason))
     }
 
-    /// The reason in the latest heartbeat.
-    fn heartbeat_reason(&self) -> String {
+    /// The reason in the latest heartbeat that `reports` the outcome the
+    /// pusher state showed, waiting for one up to the heartbeat hold limit;
+    /// "(the cell gave no reason)" when none comes or its reason is empty.
+    fn reason_when(&mut self, reports: impl Fn(&Heartbeat) -> bool) -> String {
+        let deadline = Instant::now() + self.heartbeat_hold;
+        let told = |link: &CellLink| link.heartbeat.as_ref().is_some_and(|(h, _)| reports(h));
+        while !told(self) {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                break;
+            }
+            match self.rx.recv_timeout(left) {
+                // A cancel now changes nothing: the episode ends anyway.
+                Ok(Event::Cancel(_)) => {}
+                Ok(e) => self.absorb(e),
+                Err(_) => break,
+            }
+        }
         self.heartbeat
             .as_ref()
+            .filter(|(h, _)| reports(h))
             .map(|(h, _)| h.reason.clone())
             .filter(|r| !r.is_empty())
             .unwrap_or_else(|| "(the cell gave no reason)".into())
