@@ -103,7 +103,9 @@ pub use cell::{CellSnapshot, SimCell, SimCellConfig, SimCellHandle, park_positio
 pub use error::SimError;
 pub use mocap::{MocapConfig, MocapModel};
 pub use physics::{ARRIVAL_SPEED, ARRIVAL_TOLERANCE_M, PhysicsConfig, World};
-pub use variation::{FrictionField, PhysicsVariation, PressureGradient, PusherDrive, Variation, VariationRanges};
+pub use variation::{
+    FrictionField, PhysicsVariation, PressureGradient, PusherDrive, Variation, VariationPart, VariationRanges,
+};
 
 /// A free TCP endpoint on loopback (`tcp/127.0.0.1:PORT`), found by binding
 /// port 0, for tests and benchmarks.

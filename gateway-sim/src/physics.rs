@@ -129,6 +129,9 @@ pub struct World {
     config: PhysicsConfig,
     object: RigidBodyHandle,
     parts: Vec<ColliderHandle>,
+    /// The colliders the pusher touches: the parts, or with a split
+    /// support the footprint's convex pieces.
+    shape: Vec<ColliderHandle>,
     part_polygons: Vec<Vec<[f64; 2]>>,
     /// Each part's weight of the table friction (pressure gradient).
     part_weights: Vec<f64>,
@@ -149,6 +152,14 @@ pub struct World {
     line_target: Option<[f64; 2]>,
     steps: u64,
 }
+
+/// Collision groups with a split support: the grid cells touch only the
+/// table, the footprint's convex pieces only the pusher. The table is in
+/// its own group only (a collider in every group would meet the pieces).
+const SUPPORT: Group = Group::GROUP_1;
+const SHAPE: Group = Group::GROUP_2;
+const PUSHER: Group = Group::GROUP_3;
+const TABLE: Group = Group::GROUP_4;
 
 /// The contact hook of a split support: sets each table–part manifold's
 /// friction to μ_table · weight(part) · field(contact points).
@@ -226,6 +237,8 @@ impl World {
             message: "the footprint is not a simple polygon: no convex decomposition".into(),
         })?;
         let var = &config.variation;
+        // The footprint's own convex pieces: what the pusher touches.
+        let shape_pieces = pieces.clone();
         if var.split_support() {
             pieces = split_on_grid(&pieces, var.support_cell);
         }
@@ -255,6 +268,7 @@ impl World {
         let (_, table) = pw.insert(
             RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.05)),
             ColliderBuilder::cuboid(2.0, 2.0, 0.05)
+                .collision_groups(InteractionGroups::new(TABLE, Group::ALL, InteractionTestMode::And))
                 .friction(config.mu_table as f32)
                 .friction_combine_rule(CoefficientCombineRule::Multiply)
                 .restitution(0.0)
@@ -305,8 +319,42 @@ impl World {
                 .friction_combine_rule(CoefficientCombineRule::Multiply)
                 .restitution(0.0)
                 .user_data((part_weights[k] as f32).to_bits() as u128);
+            let collider = if split {
+                collider.collision_groups(InteractionGroups::new(SUPPORT, TABLE, InteractionTestMode::And))
+            } else {
+                collider
+            };
             parts.push(pw.insert_collider(collider, Some(object_handle)));
         }
+        // A split support's grid cells carry the table contact only: a
+        // sphere pressed on the seam between two cells meets their inner
+        // faces and slides into the object between them (seen: the pusher
+        // embedded 12 mm deep, carrying the object along a relocation). The
+        // pusher collides with the footprint's own convex pieces instead,
+        // which never touch the table.
+        let shape = if split {
+            let mut shape = Vec::with_capacity(shape_pieces.len());
+            for (k, piece) in shape_pieces.iter().enumerate() {
+                let pts: Vec<Vector> = piece
+                    .iter()
+                    .flat_map(|p| [v3(p[0], p[1], 0.0), v3(p[0], p[1], h)])
+                    .collect();
+                let builder = ColliderBuilder::convex_hull(&pts).ok_or_else(|| SimError::Geometry {
+                    object: object.name().to_string(),
+                    message: format!("convex piece {k} is degenerate"),
+                })?;
+                let collider = builder
+                    .density(0.0)
+                    .friction(1.0)
+                    .friction_combine_rule(CoefficientCombineRule::Multiply)
+                    .restitution(0.0)
+                    .collision_groups(InteractionGroups::new(SHAPE, PUSHER, InteractionTestMode::And));
+                shape.push(pw.insert_collider(collider, Some(object_handle)));
+            }
+            shape
+        } else {
+            parts.clone()
+        };
 
         // The pusher: a position-based kinematic sphere.
         let z = if lifted { config.lifted_z() } else { config.lowered_z() };
@@ -315,7 +363,8 @@ impl World {
             ColliderBuilder::ball(config.pusher_radius as f32)
                 .friction(config.mu_pusher as f32)
                 .friction_combine_rule(CoefficientCombineRule::Multiply)
-                .restitution(0.0),
+                .restitution(0.0)
+                .collision_groups(InteractionGroups::new(PUSHER, SHAPE | TABLE, InteractionTestMode::And)),
         );
         Ok(World {
             pw,
@@ -328,6 +377,7 @@ impl World {
             config: config.clone(),
             object: object_handle,
             parts,
+            shape,
             part_polygons: pieces,
             part_weights,
             com,
@@ -582,9 +632,10 @@ impl World {
             .collect()
     }
 
-    /// For each part, whether the pusher touches it.
+    /// For each collider the pusher meets (each part; with a split support
+    /// each convex piece of the footprint), whether the pusher touches it.
     pub fn parts_touching_pusher(&self) -> Vec<bool> {
-        self.parts
+        self.shape
             .iter()
             .map(|&c| self.touching(c, self.pusher_collider))
             .collect()

@@ -235,6 +235,36 @@ impl Default for VariationRanges {
     }
 }
 
+/// One part of a [`Variation`], for [`Variation::only`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VariationPart {
+    Friction,
+    Pressure,
+    Field,
+    Com,
+    Pd,
+    Mocap,
+}
+
+impl std::str::FromStr for VariationPart {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Ok(match s.trim() {
+            "friction" => VariationPart::Friction,
+            "pressure" => VariationPart::Pressure,
+            "field" => VariationPart::Field,
+            "com" => VariationPart::Com,
+            "pd" => VariationPart::Pd,
+            "mocap" => VariationPart::Mocap,
+            other => {
+                return Err(format!(
+                    "{other:?} is not a part of a variation (friction, pressure, field, com, pd, mocap)"
+                ));
+            }
+        })
+    }
+}
+
 /// One lab: frictions, physics deviations and mocap imperfections.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Variation {
@@ -333,6 +363,59 @@ impl Variation {
     pub fn frictionless(mut self) -> Variation {
         self.mu_pusher = 0.0;
         self
+    }
+
+    /// This lab with only the named parts of it (the rest nominal, as in
+    /// [`Variation::default`]), to find which difference a failure needs:
+    /// `friction` (μ_table, μ_c), `pressure`, `field`, `com`, `pd`,
+    /// `mocap` (latency, jitter, drops; the noise is always kept).
+    pub fn only(self, parts: &[VariationPart]) -> Variation {
+        let nominal = Variation::default();
+        let has = |p: VariationPart| parts.contains(&p);
+        Variation {
+            mu_table: if has(VariationPart::Friction) {
+                self.mu_table
+            } else {
+                nominal.mu_table
+            },
+            mu_pusher: if has(VariationPart::Friction) {
+                self.mu_pusher
+            } else {
+                nominal.mu_pusher
+            },
+            physics: PhysicsVariation {
+                pressure: self.physics.pressure.filter(|_| has(VariationPart::Pressure)),
+                friction_field: self.physics.friction_field.filter(|_| has(VariationPart::Field)),
+                com_offset: if has(VariationPart::Com) {
+                    self.physics.com_offset
+                } else {
+                    [0.0, 0.0]
+                },
+                drive: if has(VariationPart::Pd) {
+                    self.physics.drive
+                } else {
+                    PusherDrive::Kinematic
+                },
+                support_cell: self.physics.support_cell,
+            },
+            mocap_noise_xy: self.mocap_noise_xy,
+            mocap_noise_theta: self.mocap_noise_theta,
+            mocap_latency_s: if has(VariationPart::Mocap) {
+                self.mocap_latency_s
+            } else {
+                nominal.mocap_latency_s
+            },
+            mocap_jitter_s: if has(VariationPart::Mocap) {
+                self.mocap_jitter_s
+            } else {
+                nominal.mocap_jitter_s
+            },
+            mocap_drop: if has(VariationPart::Mocap) {
+                self.mocap_drop
+            } else {
+                nominal.mocap_drop
+            },
+        }
     }
 
     /// Writes this lab into a physics and a mocap configuration (the

@@ -439,3 +439,50 @@ fn every_object_stays_put_under_drawn_variations() {
         }
     }
 }
+
+/// With a split support (pressure gradient or friction field) the pusher
+/// meets the footprint's own convex pieces, not the grid cells: pressed on
+/// the seams between cells it does not sink in (it used to, 0.6–0.7 mm in
+/// a 4 cm push and, live, 12 mm: embedded, it carried the T along a planar
+/// relocation), and it stays as shallow as on the nominal cell.
+#[test]
+fn a_split_support_does_not_let_the_pusher_sink_into_the_object() {
+    let t = Object::builtin("T").unwrap();
+    let deepest = |variation: PhysicsVariation| {
+        let cfg = with(variation);
+        let (r, z) = (cfg.pusher_radius, cfg.lowered_z());
+        let mut w = World::new(&t, &cfg, [0.0; 3], FAR, false).unwrap();
+        for _ in 0..200 {
+            w.step();
+        }
+        // T point 4 (Table 1: (0.064, -0.037)), pushed 4 cm along -x.
+        let rest = w.object_pose();
+        w.reset(rest, [0.064 + r + 0.005, -0.037, z]);
+        let mut deepest: f64 = 0.0;
+        let mut n = 0;
+        while !w.drive([0.064 + r - 0.04, -0.037, z], 0.02) {
+            let (p, q) = (w.object_pose(), w.pusher_position());
+            let body = switchpush_core::Pose::new(p[0], p[1], p[2]).to_body(nalgebra::Point2::new(q[0], q[1]));
+            deepest = deepest.max(r - t.polygon().signed_distance(body));
+            n += 1;
+            assert!(n < 100_000, "the pusher never arrived");
+        }
+        deepest
+    };
+    let nominal = deepest(PhysicsVariation::default());
+    for direction in [0.0, PI / 2.0] {
+        let split = deepest(PhysicsVariation {
+            pressure: Some(PressureGradient {
+                strength: 0.5,
+                direction,
+            }),
+            ..Default::default()
+        });
+        assert!(
+            split < 0.0002 && split < nominal + 0.0001,
+            "pressure towards {direction}: the pusher sank {:.3} mm into the object (nominal {:.3} mm)",
+            split * 1e3,
+            nominal * 1e3
+        );
+    }
+}

@@ -170,15 +170,7 @@ fn workspace(s: &str) -> Result<Workspace, String> {
 }
 
 fn init_logs() {
-    use tracing_subscriber::EnvFilter;
-    let filter = std::env::var("RUST_LOG")
-        .ok()
-        .and_then(|v| EnvFilter::try_new(v).ok())
-        .unwrap_or_else(|| EnvFilter::new("warn,switchpush_gateway_sim=info"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .try_init();
+    super::serve::init_tracing_or("warn,switchpush_gateway_sim=info");
 }
 
 pub fn run(a: CellSimArgs) -> Result<()> {

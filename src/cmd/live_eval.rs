@@ -30,8 +30,10 @@ use switchpush_cell::msg::Workspace;
 use switchpush_core::Pose;
 use switchpush_core::eval::{CANONICAL_CASES, EvalConfig, starts};
 use switchpush_core::executor::Executor;
-use switchpush_gateway_sim::{SimCell, SimCellConfig, Variation, free_loopback_endpoint, park_position};
+use switchpush_core::learn::{TrainConfig, Trainer};
+use switchpush_gateway_sim::{SimCell, SimCellConfig, Variation, VariationPart, free_loopback_endpoint, park_position};
 use switchpush_worker::live::{CellLink, LatencyStats, LiveConfig, run_live_episode};
+use switchpush_worker::threads::{JobPriority, spawn_job};
 
 #[derive(Args)]
 pub struct LiveEvalArgs {
@@ -68,6 +70,10 @@ pub struct LiveEvalArgs {
     /// --mocap-noise.
     #[arg(long, value_name = "SEED")]
     randomize: Option<u64>,
+    /// With --randomize, vary only these parts (the rest nominal):
+    /// friction, pressure, field, com, pd, mocap; e.g. --vary pd,mocap.
+    #[arg(long, value_name = "PART,...", value_delimiter = ',', requires = "randomize")]
+    vary: Option<Vec<VariationPart>>,
     /// A frictionless pusher on the cells (μ_c = 0 in their physics; the
     /// controller's model keeps --mu-c).
     #[arg(long)]
@@ -84,6 +90,12 @@ pub struct LiveEvalArgs {
     exec: ExecArgs,
     #[command(flatten)]
     tolerance: ToleranceArgs,
+    /// Train a policy for the object on a background job thread of this
+    /// process (as the worker runs a train task: its own OS thread at nice
+    /// +10) for as long as the episodes run, to measure the live loop's
+    /// timing with training beside it.
+    #[arg(long = "train-beside")]
+    train_beside: bool,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -105,11 +117,14 @@ struct Outcome {
     wall_time_s: f64,
     final_error_mm: f64,
     final_angle_error_deg: f64,
+    rounds: Vec<switchpush_core::executor::Round>,
     latencies: Vec<Duration>,
     parts: Vec<[Duration; 3]>,
 }
 
 pub fn run(a: LiveEvalArgs) -> Result<()> {
+    // Every abort is also a WARN line on stderr (RUST_LOG to see more).
+    super::serve::init_tracing_or("warn");
     if a.cells == 0 || a.cells > 64 {
         anyhow::bail!("--cells: must be 1 to 64, got {}", a.cells);
     }
@@ -239,6 +254,27 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
             .unwrap_or_default(),
         if a.frictionless { ", frictionless pusher" } else { "" }
     );
+    // The training job beside the live episodes, stopped when they end.
+    let stop_training = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let training = if a.train_beside {
+        let (object, exec, stop) = (object.clone(), config, stop_training.clone());
+        let rx = spawn_job(
+            "train-beside",
+            JobPriority::Background,
+            move || -> Result<usize, String> {
+                let mut t = Trainer::new(object, exec, TrainConfig::default(), 1).map_err(|e| e.to_string())?;
+                let mut epochs = 0;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    t.train_epoch(false).map_err(|e| e.to_string())?;
+                    epochs += 1;
+                }
+                Ok(epochs)
+            },
+        )?;
+        Some(rx)
+    } else {
+        None
+    };
     let wall = Instant::now();
     let results: Arc<Mutex<Vec<Outcome>>> = Arc::default();
     let errors: Arc<Mutex<Vec<String>>> = Arc::default();
@@ -246,7 +282,7 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
         for i in 0..a.cells {
             let (cases, results, errors) = (cases.clone(), results.clone(), errors.clone());
             let (controller, object, make_selector) = (&controller, &object, &make_selector);
-            let (cell_config, cell_session) = (&cell_config, &cell_session);
+            let (cell_config, cell_session, vary) = (&cell_config, &cell_session, a.vary.as_deref());
             let Some(seed) = a.randomize else {
                 let Some(cell) = cells.get(i) else {
                     continue;
@@ -301,6 +337,7 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                                 wall_time_s: ep.wall_time_s,
                                 final_error_mm: true_error(truth).0 * 1e3,
                                 final_angle_error_deg: true_error(truth).1.to_degrees(),
+                                rounds: ep.rounds.clone(),
                                 latencies: e.latencies,
                                 parts: e.latency_parts,
                             });
@@ -323,6 +360,9 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                             return Ok(());
                         };
                         let mut variation = Variation::draw(seed.wrapping_add(index as u64));
+                        if let Some(parts) = vary {
+                            variation = variation.only(parts);
+                        }
                         if a.frictionless {
                             variation = variation.frictionless();
                         }
@@ -359,6 +399,7 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                             wall_time_s: ep.wall_time_s,
                             final_error_mm: true_error(truth).0 * 1e3,
                             final_angle_error_deg: true_error(truth).1.to_degrees(),
+                            rounds: ep.rounds.clone(),
                             latencies: e.latencies,
                             parts: e.latency_parts,
                         });
@@ -376,6 +417,16 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
     for c in cells {
         c.stop()?;
     }
+    stop_training.store(true, std::sync::atomic::Ordering::Relaxed);
+    let training_epochs = match training {
+        Some(rx) => Some(
+            rx.blocking_recv()
+                .map_err(|_| anyhow!("--train-beside: the training thread went away"))?
+                .map_err(|panic| anyhow!("--train-beside: the training job panicked: {panic}"))?
+                .map_err(|e| anyhow!("--train-beside: {e}"))?,
+        ),
+        None => None,
+    };
     let errors = errors.lock().map_err(|_| anyhow!("poisoned"))?.clone();
     if !errors.is_empty() {
         anyhow::bail!("live-eval: {}", errors.join("; "));
@@ -409,6 +460,16 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
     // Declared a success the cell's true pose does not bear out.
     let false_declared = results.iter().filter(|r| r.success && !r.true_success).count();
     let n = results.len();
+    // Aborts the live loop's timing caused (stale mocap, lost heartbeats,
+    // our own late keepalives), as opposed to the physics or the controller.
+    let timing_aborts = results
+        .iter()
+        .filter(|r| {
+            r.abort_reason.as_deref().is_some_and(|w| {
+                w.starts_with("stale mocap") || w.starts_with("cell lost") || w.contains("command timeout")
+            })
+        })
+        .count();
     let true_rate = (cts + rts) as f64 / n.max(1) as f64;
     if a.json {
         let v = json!({
@@ -424,6 +485,8 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
             "canonical": {"successes": cs, "true_successes": cts, "episodes": cn},
             "random": {"successes": rs, "true_successes": rts, "episodes": rn, "success_rate": rs as f64 / rn.max(1) as f64},
             "true_success_rate": true_rate,
+            "training_epochs_beside": training_epochs,
+            "timing_aborts": timing_aborts,
             "false_declared_successes": false_declared,
             "false_declared_rate": false_declared as f64 / n.max(1) as f64,
             "latency_us": latency,
@@ -434,6 +497,7 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                 "abort_reason": r.abort_reason, "decisions": r.decisions, "path_length": r.path_length,
                 "wall_time_s": r.wall_time_s, "final_error_mm": r.final_error_mm,
                 "final_angle_error_deg": r.final_angle_error_deg,
+                "rounds": r.rounds,
                 "variation": r.variation.as_ref().map(variation_json),
             })).collect::<Vec<_>>(),
         });
@@ -464,12 +528,15 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
             }
         }
         println!(
-            "{}: declared canonical {cs}/{cn}, random {rs}/{rn}; true {}/{n} ({true_rate:.3}) at {:.1} mm / {:.2}°, declared but not true {false_declared}",
+            "{}: declared canonical {cs}/{cn}, random {rs}/{rn}; true {}/{n} ({true_rate:.3}) at {:.1} mm / {:.2}°, declared but not true {false_declared}, timing aborts {timing_aborts}",
             object.name(),
             cts + rts,
             config.goal_position * 1e3,
             config.goal_angle.to_degrees()
         );
+        if let Some(epochs) = training_epochs {
+            println!("  beside it, a training job on a nice +10 thread ran {epochs} epochs");
+        }
         println!(
             "{}: canonical {cs}/{cn}, random {rs}/{rn} ({:.3}); command latency over {} commands: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} cells, wall {:.0} s",
             object.name(),

@@ -291,7 +291,7 @@ pub fn init_tracing() {
 }
 
 /// Logs on stderr: `RUST_LOG` sets the filter, `default` without it (or
-/// when it does not parse).
+/// when it does not parse); colours only when stderr is a terminal.
 pub fn init_tracing_or(default: &str) {
     use tracing_subscriber::EnvFilter;
     let filter = match std::env::var("RUST_LOG") {
@@ -301,8 +301,11 @@ pub fn init_tracing_or(default: &str) {
         }),
         _ => EnvFilter::new(default),
     };
+    // Colour only on a terminal: a log redirected to a file stays plain.
+    use std::io::IsTerminal;
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr)
         .try_init();
 }

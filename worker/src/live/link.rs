@@ -381,6 +381,7 @@ impl CellLink {
             return Err(self.abort(format!("safety: refused to send {}: {e}", mode.as_str_name())));
         }
         let seq = cmd.seq;
+        tracing::debug!(cell = %self.keys.cell_id, seq, mode = mode.as_str_name(), x, y, speed, "command");
         let before = Instant::now();
         self.publisher
             .put(encode(&cmd))

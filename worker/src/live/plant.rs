@@ -159,6 +159,14 @@ impl<'a> LivePlant<'a> {
                     .link
                     .abort("no collision-free planar path to the push point".into()));
             };
+            tracing::debug!(
+                cell = %self.link.keys.cell_id,
+                pose = ?pose.as_array(),
+                pusher_body = ?[from.x, from.y],
+                gap = self.object.polygon().signed_distance(from) - r,
+                waypoints = ?path.waypoints.iter().map(|w| [w.x, w.y]).collect::<Vec<_>>(),
+                "planar relocation path (in the object frame)"
+            );
             for w in path.waypoints.iter().skip(1) {
                 let w = pose.to_world(*w);
                 if !self.motion(CommandMode::MoveTo, w.x, w.y, speed)? {
