@@ -4,7 +4,7 @@
 //! same data through either.
 
 use crate::convert;
-use crate::error::ApiError;
+use crate::error::{ApiError, echo};
 use crate::plan;
 use crate::store::{Store, StoreError, StoredObject, valid_name};
 use crate::types::*;
@@ -12,14 +12,17 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use switchpush_core::Object;
-use switchpush_core::learn::{ModelFile, QPolicy};
+use switchpush_core::learn::{ModelFile, QPolicy, TrainConfig};
 use tokio::sync::{mpsc, watch};
 use tonic::Code;
 
 /// Lease lengths accepted from workers.
 pub const MAX_LEASE_SECONDS: u32 = 600;
-/// Most episodes an evaluation may ask for.
-pub const MAX_EPISODES: u32 = 100_000;
+/// Most episodes an evaluation may ask for (as a training task's final
+/// evaluation: [`TrainConfig::MAX_EVAL_EPISODES`]).
+pub const MAX_EPISODES: u32 = TrainConfig::MAX_EVAL_EPISODES as u32;
+/// Most epochs a training task may ask for.
+pub const MAX_EPOCHS: u32 = TrainConfig::MAX_EPOCHS as u32;
 
 /// Built objects by (name, version): versions are immutable.
 type ObjectCache = Arc<Mutex<HashMap<(String, u32), Arc<(StoredObject, Object)>>>>;
@@ -37,15 +40,13 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-fn check_json_object(field: &str, s: &str) -> Result<(), ApiError> {
-    if s.is_empty() {
-        return Ok(());
-    }
-    match serde_json::from_str::<serde_json::Value>(s) {
-        Ok(serde_json::Value::Object(_)) => Ok(()),
-        Ok(_) => Err(ApiError::invalid(field, "must be a JSON object")),
-        Err(e) => Err(ApiError::invalid(field, format!("not valid JSON: {e}"))),
-    }
+/// A training task's `config_json`, checked whole by the parser the worker
+/// runs ([`TrainConfig::from_task_json`]: keys, types, every bound), so
+/// what is queued is what trains.
+fn check_train_config(config_json: &str) -> Result<(), ApiError> {
+    TrainConfig::from_task_json(config_json, "train.config_json")
+        .map(|_| ())
+        .map_err(|e| ApiError::from_prefixed(Code::InvalidArgument, "", &e))
 }
 
 /// A spec's goal tolerances, checked ([`crate::tolerance::resolve`]) and
@@ -111,11 +112,11 @@ impl Api {
             Ok(o) => Ok(o),
             Err(StoreError::NotFound { field: "name", .. }) => Err(ApiError::invalid(
                 format!("{prefix}.object"),
-                format!("unknown object {name:?}"),
+                format!("unknown object {}", echo(name)),
             )),
             Err(StoreError::NotFound { .. }) => Err(ApiError::invalid(
                 format!("{prefix}.object_version"),
-                format!("object {name:?} has no version {version}"),
+                format!("object {} has no version {version}", echo(name)),
             )),
             Err(e) => Err(e.into()),
         }
@@ -128,7 +129,7 @@ impl Api {
         {
             return Err(ApiError::invalid(
                 "name",
-                format!("{:?} is a built-in object and cannot be re-registered", req.name),
+                format!("{} is a built-in object and cannot be re-registered", echo(&req.name)),
             ));
         }
         if !req.push_points.is_empty() && req.generate_push_points != 0 {
@@ -176,7 +177,12 @@ impl Api {
             Ok(m) => {
                 return Err(ApiError::invalid(
                     field,
-                    format!("model version {model:?} is for object {:?}, not {object:?}", m.object),
+                    format!(
+                        "model version {} is for object {}, not {}",
+                        echo(model),
+                        echo(&m.object),
+                        echo(object)
+                    ),
                 ));
             }
             Err(StoreError::NotFound { .. }) => {}
@@ -186,7 +192,7 @@ impl Api {
             Ok(m) => Ok(m),
             Err(StoreError::NotFound { .. }) => Err(ApiError::not_found(
                 field,
-                format!("no model version or alias {model:?} of object {object:?}"),
+                format!("no model version or alias {} of object {}", echo(model), echo(object)),
             )),
             Err(e) => Err(e.into()),
         }
@@ -260,13 +266,13 @@ impl Api {
             Err(StoreError::NotFound { field: "name", .. }) => {
                 return Err(ApiError::not_found(
                     "object",
-                    format!("unknown object {:?}", req.object),
+                    format!("unknown object {}", echo(&req.object)),
                 ));
             }
             Err(StoreError::NotFound { .. }) => {
                 return Err(ApiError::not_found(
                     "object_version",
-                    format!("object {:?} has no version {}", req.object, req.object_version),
+                    format!("object {} has no version {}", echo(&req.object), req.object_version),
                 ));
             }
             Err(e) => return Err(e.into()),
@@ -310,13 +316,16 @@ impl Api {
             if s.method == Method::Unspecified {
                 s.method = Method::SpMpc;
             }
-            if s.epochs > 100_000 {
+            if s.epochs > MAX_EPOCHS {
                 return Err(ApiError::invalid(
                     "train.epochs",
-                    format!("must be at most 100000, got {}", s.epochs),
+                    format!(
+                        "must be at most {MAX_EPOCHS} (or 0 to train to the targets), got {}",
+                        s.epochs
+                    ),
                 ));
             }
-            check_json_object("train.config_json", &s.config_json)?;
+            check_train_config(&s.config_json)?;
             if !s.parent_model.is_empty() {
                 s.parent_model = self
                     .spec_model("train.parent_model", &s.object, &s.parent_model)
@@ -338,7 +347,7 @@ impl Api {
                 if !matches!(s.selector.as_str(), "greedy" | "random") {
                     return Err(ApiError::invalid(
                         "evaluate.selector",
-                        format!("must be \"greedy\" or \"random\", got {:?}", s.selector),
+                        format!("must be \"greedy\" or \"random\", got {}", echo(&s.selector)),
                     ));
                 }
             } else {
@@ -374,8 +383,8 @@ impl Api {
             return Err(ApiError::invalid(
                 "live_episode.cell_id",
                 format!(
-                    "must be 1 to 64 characters of letters, digits, '-', '_' or '.', got {:?}",
-                    s.cell_id
+                    "must be 1 to 64 characters of letters, digits, '-', '_' or '.', got {}",
+                    echo(&s.cell_id)
                 ),
             ));
         }

@@ -2,7 +2,7 @@
 //! abort reason) into a [`NewEpisode`], and a stored record back into the
 //! API's [`Episode`].
 
-use crate::error::ApiError;
+use crate::error::{ApiError, echo};
 use crate::store::{StoreError, valid_name};
 use crate::types::*;
 
@@ -177,18 +177,18 @@ pub fn new_episode(task: Task, up: &UploadEpisode) -> Result<NewEpisode, ApiErro
         return Err(ApiError::invalid(
             "cell_id",
             format!(
-                "must be 1 to 64 characters of letters, digits, '-', '_' or '.', got {:?}",
-                up.cell_id
+                "must be 1 to 64 characters of letters, digits, '-', '_' or '.', got {}",
+                echo(&up.cell_id)
             ),
         ));
     } else if live_cell.is_some_and(|c| c != up.cell_id) {
         return Err(ApiError::invalid(
             "cell_id",
             format!(
-                "task {} runs on cell {:?}, not {:?}",
+                "task {} runs on cell {:?}, not {}",
                 task.id,
                 live_cell.unwrap_or_default(),
-                up.cell_id
+                echo(&up.cell_id)
             ),
         ));
     } else {

@@ -7,9 +7,49 @@ use serde::Serialize;
 use thiserror::Error;
 use tonic::Code;
 
+/// Longest message an error carries (bytes): a gRPC status message travels
+/// in a header (`grpc-message`), and clients refuse headers over 8 to 16
+/// KiB, so an error that echoed a large request value whole would reach
+/// the client as `RESOURCE_EXHAUSTED` instead of itself.
+pub const MAX_MESSAGE_BYTES: usize = 1024;
+/// Longest field name an error carries (bytes).
+pub const MAX_FIELD_BYTES: usize = 256;
+/// Most bytes of a request value [`echo`] quotes.
+const MAX_ECHO_BYTES: usize = 96;
+
+/// `s` cut to at most `max` bytes on a character boundary, ending in
+/// `"… (N bytes)"` (N: the length before the cut) when cut. The result is
+/// never longer than `max`, so cutting it again changes nothing.
+pub fn truncate(s: String, max: usize) -> String {
+    if s.len() <= max {
+        return s;
+    }
+    let suffix = format!("… ({} bytes)", s.len());
+    let mut end = max.saturating_sub(suffix.len());
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{}{suffix}", &s[..end])
+}
+
+/// A request value as an error quotes it: `{:?}` of at most 96 bytes of
+/// it, then `… (N bytes)` when it was longer (`"aaaa…" (100000 bytes)`).
+pub fn echo(s: &str) -> String {
+    if s.len() <= MAX_ECHO_BYTES {
+        return format!("{s:?}");
+    }
+    let mut end = MAX_ECHO_BYTES;
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{:?}… ({} bytes)", &s[..end], s.len())
+}
+
 /// A request's error: a gRPC code, the field at fault (may be empty) and a
 /// message that starts with that field (`"train.object: unknown object
-/// \"hexagon\""`).
+/// \"hexagon\""`). The constructors, and the conversions to a gRPC status
+/// and a REST body, cap the message at [`MAX_MESSAGE_BYTES`] and the field
+/// at [`MAX_FIELD_BYTES`] ([`truncate`]), whatever a message echoes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ApiError {
     pub code: Code,
@@ -34,7 +74,17 @@ impl ApiError {
         } else {
             format!("{field}: {message}")
         };
-        ApiError { code, field, message }
+        ApiError { code, field, message }.capped()
+    }
+
+    /// The same error with its message and field cut to
+    /// [`MAX_MESSAGE_BYTES`] and [`MAX_FIELD_BYTES`].
+    pub fn capped(self) -> ApiError {
+        ApiError {
+            code: self.code,
+            field: truncate(self.field, MAX_FIELD_BYTES),
+            message: truncate(self.message, MAX_MESSAGE_BYTES),
+        }
     }
 
     pub fn invalid(field: impl Into<String>, message: impl std::fmt::Display) -> ApiError {
@@ -68,6 +118,7 @@ impl ApiError {
             field: field.trim_end_matches('.').to_string(),
             message,
         }
+        .capped()
     }
 
     /// The same error with `prefix` in front of its field and message.
@@ -76,7 +127,7 @@ impl ApiError {
             self.field = format!("{prefix}{}", self.field);
             self.message = format!("{prefix}{}", self.message);
         }
-        self
+        self.capped()
     }
 
     /// The canonical name of the code (`INVALID_ARGUMENT`).
@@ -151,6 +202,7 @@ impl From<StoreError> for ApiError {
 
 impl From<ApiError> for tonic::Status {
     fn from(e: ApiError) -> tonic::Status {
+        let e = e.capped();
         tonic::Status::new(e.code, e.message)
     }
 }
@@ -173,13 +225,14 @@ pub struct ErrorDetail {
 
 impl axum::response::IntoResponse for ApiError {
     fn into_response(self) -> axum::response::Response {
-        let status = axum::http::StatusCode::from_u16(self.http_status())
-            .unwrap_or(axum::http::StatusCode::INTERNAL_SERVER_ERROR);
+        let e = self.capped();
+        let status =
+            axum::http::StatusCode::from_u16(e.http_status()).unwrap_or(axum::http::StatusCode::INTERNAL_SERVER_ERROR);
         let body = ErrorBody {
             error: ErrorDetail {
-                code: self.code_name().to_string(),
-                field: self.field,
-                message: self.message,
+                code: e.code_name().to_string(),
+                field: e.field,
+                message: e.message,
             },
         };
         (status, axum::Json(body)).into_response()
@@ -211,4 +264,38 @@ pub enum ServerError {
     Reflection(String),
     #[error("task: {0}")]
     Join(String),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn messages_and_echoes_are_cut_on_char_boundaries_and_say_the_size() {
+        let e = ApiError::invalid("name", format!("got {}", "é".repeat(100_000)));
+        assert!(e.message.len() <= MAX_MESSAGE_BYTES, "{}", e.message.len());
+        assert!(e.message.starts_with("name: got éé"));
+        assert!(
+            e.message.ends_with("… (200010 bytes)"),
+            "{}",
+            &e.message[e.message.len() - 40..]
+        );
+        // Cutting again changes nothing.
+        assert_eq!(e.clone().capped(), e);
+        let status = tonic::Status::from(ApiError {
+            code: Code::NotFound,
+            field: "f".repeat(10_000),
+            message: "x".repeat(1 << 20),
+        });
+        assert!(status.message().len() <= MAX_MESSAGE_BYTES);
+        assert_eq!(echo("box"), "\"box\"");
+        let long = echo(&"ü".repeat(1000));
+        assert!(long.starts_with("\"üü") && long.ends_with("\"… (2000 bytes)"), "{long}");
+        assert!(long.len() < 150, "{}", long.len());
+        let short = ApiError::from_prefixed(Code::InvalidArgument, "train.", "object: unknown");
+        assert_eq!(
+            (short.field.as_str(), short.message.as_str()),
+            ("train.object", "train.object: unknown")
+        );
+    }
 }

@@ -7,7 +7,7 @@
 
 use crate::api::Api;
 use crate::auth::{Auth, rest_guard};
-use crate::error::{ApiError, ErrorBody, ErrorDetail};
+use crate::error::{ApiError, ErrorBody, ErrorDetail, echo};
 use crate::types::*;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{Path, Query, State};
@@ -31,7 +31,7 @@ fn param_u32(q: &HashMap<String, String>, name: &str) -> Result<u32, ApiError> {
         Some(v) if v.is_empty() => Ok(0),
         Some(v) => v
             .parse()
-            .map_err(|_| ApiError::invalid(name, format!("must be a non-negative integer, got {v:?}"))),
+            .map_err(|_| ApiError::invalid(name, format!("must be a non-negative integer, got {}", echo(v)))),
     }
 }
 
@@ -82,8 +82,9 @@ async fn list_tasks(State(api): State<Api>, Query(q): Params) -> Res<TaskPage> {
     let kind = param_str(&q, "kind");
     let req = ListTasks {
         state: TaskState::parse(state)
-            .ok_or_else(|| ApiError::invalid("state", format!("unknown task state {state:?}")))?,
-        kind: TaskKind::parse(kind).ok_or_else(|| ApiError::invalid("kind", format!("unknown task kind {kind:?}")))?,
+            .ok_or_else(|| ApiError::invalid("state", format!("unknown task state {}", echo(state))))?,
+        kind: TaskKind::parse(kind)
+            .ok_or_else(|| ApiError::invalid("kind", format!("unknown task kind {}", echo(kind))))?,
         page_size: param_u32(&q, "page_size")?,
         page_token: param_str(&q, "page_token").to_string(),
     };
@@ -116,7 +117,7 @@ async fn task_events(State(api): State<Api>, Path(id): Path<String>, Query(q): P
         None => 0,
         Some(v) => v
             .parse()
-            .map_err(|_| ApiError::invalid("after_seq", format!("must be a non-negative integer, got {v:?}")))?,
+            .map_err(|_| ApiError::invalid("after_seq", format!("must be a non-negative integer, got {}", echo(v))))?,
     };
     api.task_events(&id, after).await.map(Json)
 }

@@ -17,6 +17,7 @@
 //! exactly once — a retry with the same lease gets the recorded task back,
 //! a lease that has since been replaced is rejected as stale.
 
+use crate::error::echo;
 use crate::types::*;
 use sha2::{Digest, Sha256};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteRow, SqliteSynchronous};
@@ -223,7 +224,7 @@ fn encode_token(created_ms: i64, id: &str) -> String {
 fn decode_token(token: &str) -> Result<(i64, String)> {
     let bad = || StoreError::Invalid {
         field: "page_token",
-        message: format!("{token:?} is not a token this server issued"),
+        message: format!("{} is not a token this server issued", echo(token)),
     };
     let (ms, id) = token.split_once('_').ok_or_else(bad)?;
     let ms: i64 = ms.parse().map_err(|_| bad())?;
@@ -370,8 +371,8 @@ impl Store {
             return Err(StoreError::Invalid {
                 field: "name",
                 message: format!(
-                    "must be 1 to 64 characters of letters, digits, '-', '_' or '.', got {:?}",
-                    spec.name
+                    "must be 1 to 64 characters of letters, digits, '-', '_' or '.', got {}",
+                    echo(&spec.name)
                 ),
             });
         }
@@ -391,7 +392,7 @@ impl Store {
                 if current.builtin {
                     return Err(StoreError::Invalid {
                         field: "name",
-                        message: format!("{:?} is a built-in object and cannot be re-registered", spec.name),
+                        message: format!("{} is a built-in object and cannot be re-registered", echo(&spec.name)),
                     });
                 }
                 if &current.spec == spec {
@@ -455,11 +456,11 @@ impl Store {
             Some(r) => object_from_row(&r),
             None if version == 0 => Err(StoreError::NotFound {
                 field: "name",
-                what: format!("object {name:?}"),
+                what: format!("object {}", echo(name)),
             }),
             None => Err(StoreError::NotFound {
                 field: "version",
-                what: format!("object {name:?} version {version}"),
+                what: format!("object {} version {version}", echo(name)),
             }),
         }
     }
@@ -538,7 +539,7 @@ impl Store {
         if exists.is_none() {
             return Err(StoreError::NotFound {
                 field: "object",
-                what: format!("object {object:?} version {object_version}"),
+                what: format!("object {} version {object_version}", echo(object)),
             });
         }
         let id = new_id();
@@ -578,7 +579,7 @@ impl Store {
             Some(r) => task_from_row(&r),
             None => Err(StoreError::NotFound {
                 field: "id",
-                what: format!("task {id:?}"),
+                what: format!("task {}", echo(id)),
             }),
         }
     }
@@ -640,7 +641,7 @@ impl Store {
         let (_g, mut tx) = self.begin().await?;
         let task = Self::task_in(&mut tx, id).await?.ok_or_else(|| StoreError::NotFound {
             field: "id",
-            what: format!("task {id:?}"),
+            what: format!("task {}", echo(id)),
         })?;
         let now = now_ms();
         match task.state {
@@ -666,7 +667,7 @@ impl Store {
         }
         let task = Self::task_in(&mut tx, id).await?.ok_or_else(|| StoreError::NotFound {
             field: "id",
-            what: format!("task {id:?}"),
+            what: format!("task {}", echo(id)),
         })?;
         tx.commit().await?;
         self.notify(id);
@@ -777,7 +778,7 @@ impl Store {
             }),
             None => Err(StoreError::NotFound {
                 field: "lease_id",
-                what: format!("lease {lease_id:?}"),
+                what: format!("lease {}", echo(lease_id)),
             }),
         }
     }
@@ -900,15 +901,16 @@ impl Store {
                 None => {
                     return Err(StoreError::NotFound {
                         field: "model_version",
-                        what: format!("model version {:?}", outcome.model_version),
+                        what: format!("model version {}", echo(&outcome.model_version)),
                     });
                 }
                 Some(owner) if owner.as_deref() != Some(task.id.as_str()) => {
                     return Err(StoreError::Invalid {
                         field: "model_version",
                         message: format!(
-                            "model version {:?} was not uploaded by task {}",
-                            outcome.model_version, task.id
+                            "model version {} was not uploaded by task {}",
+                            echo(&outcome.model_version),
+                            task.id
                         ),
                     });
                 }
@@ -947,12 +949,15 @@ impl Store {
     }
 
     /// Returns every lease that expired before `now` (Unix ms) to the queue,
-    /// fails tasks that have been leased `max_attempts` times, and cancels
-    /// those whose cancellation was requested. Returns the affected task ids.
+    /// cancels those whose cancellation was requested, and quarantines
+    /// (fails, for good, saying why) a task whose `max_attempts` leases all
+    /// ended without a result — a task whose job kills its worker (or the
+    /// server with an embedded worker) every time it runs is not retried
+    /// forever. Returns the affected task ids.
     pub async fn requeue_expired(&self, now: i64) -> Result<Vec<String>> {
         let (_g, mut tx) = self.begin().await?;
         let rows = sqlx::query(
-            "SELECT id, attempts, cancel_requested FROM tasks WHERE lease_id IS NOT NULL \
+            "SELECT id, attempts, cancel_requested, worker_id FROM tasks WHERE lease_id IS NOT NULL \
              AND state IN ('leased', 'running') AND lease_expires_ms < ?",
         )
         .bind(now)
@@ -963,19 +968,26 @@ impl Store {
             let id: String = row.try_get("id")?;
             let attempts: i64 = row.try_get("attempts")?;
             let cancel: i64 = row.try_get("cancel_requested")?;
+            let worker: Option<String> = row.try_get("worker_id")?;
             let (state, error) = if cancel != 0 {
                 (TaskState::Cancelled, String::new())
             } else if attempts >= self.options.max_attempts as i64 {
                 (
                     TaskState::Failed,
                     format!(
-                        "lease: expired {attempts} times (max_attempts = {})",
-                        self.options.max_attempts
+                        "quarantined after {attempts} attempts that ended without a result (max_attempts = {}): \
+                         each time the worker died, was stopped or lost its lease before completing the task \
+                         (the last attempt ran on worker {:?}); the task is not retried again",
+                        self.options.max_attempts,
+                        worker.unwrap_or_default()
                     ),
                 )
             } else {
                 (TaskState::Queued, String::new())
             };
+            if state == TaskState::Failed {
+                tracing::warn!(task = %id, attempts, "{error}");
+            }
             sqlx::query(
                 "UPDATE tasks SET state = ?, error = ?, lease_id = NULL, lease_expires_ms = NULL, updated_ms = ? \
                  WHERE id = ?",
@@ -1128,13 +1140,17 @@ impl Store {
                 None => {
                     return Err(StoreError::NotFound {
                         field: "parent_id",
-                        what: format!("model version {parent:?}"),
+                        what: format!("model version {}", echo(parent)),
                     });
                 }
                 Some(o) if o != new.object => {
                     return Err(StoreError::Invalid {
                         field: "parent_id",
-                        message: format!("model version {parent:?} is for object {o:?}, not {:?}", new.object),
+                        message: format!(
+                            "model version {} is for object {o:?}, not {:?}",
+                            echo(parent),
+                            new.object
+                        ),
                     });
                 }
                 Some(_) => {}
@@ -1148,7 +1164,7 @@ impl Store {
             if exists.is_none() {
                 return Err(StoreError::NotFound {
                     field: "task_id",
-                    what: format!("task {task_id:?}"),
+                    what: format!("task {}", echo(task_id)),
                 });
             }
         }
@@ -1208,7 +1224,7 @@ impl Store {
             Some(r) => self.with_aliases(model_from_row(&r)?).await,
             None => Err(StoreError::NotFound {
                 field: "id",
-                what: format!("model version {id:?}"),
+                what: format!("model version {}", echo(id)),
             }),
         }
     }
@@ -1225,7 +1241,7 @@ impl Store {
             Some(id) => self.model_version(&id).await,
             None => Err(StoreError::NotFound {
                 field: "alias",
-                what: format!("alias {alias:?} of object {object:?}"),
+                what: format!("alias {} of object {}", echo(alias), echo(object)),
             }),
         }
     }
@@ -1266,7 +1282,7 @@ impl Store {
         let Some(row) = row else {
             return Err(StoreError::NotFound {
                 field: "id",
-                what: format!("model version {id:?}"),
+                what: format!("model version {}", echo(id)),
             });
         };
         let weights: Vec<u8> = row.try_get("weights")?;
@@ -1286,7 +1302,10 @@ impl Store {
         if !valid_name(alias) {
             return Err(StoreError::Invalid {
                 field: "alias",
-                message: format!("must be 1 to 64 characters of letters, digits, '-', '_' or '.', got {alias:?}"),
+                message: format!(
+                    "must be 1 to 64 characters of letters, digits, '-', '_' or '.', got {}",
+                    echo(alias)
+                ),
             });
         }
         let (_g, mut tx) = self.begin().await?;
@@ -1297,7 +1316,7 @@ impl Store {
         let Some(object) = object else {
             return Err(StoreError::NotFound {
                 field: "id",
-                what: format!("model version {id:?}"),
+                what: format!("model version {}", echo(id)),
             });
         };
         sqlx::query(
@@ -1401,7 +1420,7 @@ impl Store {
             Some(r) => episode_from_row(&r, true),
             None => Err(StoreError::NotFound {
                 field: "id",
-                what: format!("episode {id:?}"),
+                what: format!("episode {}", echo(id)),
             }),
         }
     }
@@ -1429,7 +1448,7 @@ impl Store {
         if exists.is_none() {
             return Err(StoreError::NotFound {
                 field: "task_id",
-                what: format!("task {task_id:?}"),
+                what: format!("task {}", echo(task_id)),
             });
         }
         let mut sql = format!("SELECT {EPISODE_COLUMNS} FROM episodes WHERE task_id = ?");

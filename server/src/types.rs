@@ -216,7 +216,13 @@ pub struct TrainSpec {
     pub object_version: u32,
     pub method: Method,
     pub seed: u64,
+    /// 0: train until the targets are met (with a cap); at most 10000.
     pub epochs: u32,
+    /// Training configuration overrides as a JSON object (empty: the
+    /// defaults), at most 64 KiB: `TrainConfig`'s keys plus `eval_episodes`
+    /// (0 to 10000) and `eval_seed`, checked whole at submit (unknown keys
+    /// and out-of-range values are refused, naming
+    /// `train.config_json.<key>`).
     pub config_json: String,
     pub parent_model: String,
 }
@@ -230,6 +236,7 @@ pub struct EvaluateSpec {
     pub model: String,
     pub selector: String,
     pub method: Method,
+    /// 0 (or absent) for 120, the paper's; at most 10000.
     pub episodes: u32,
     pub seed: u64,
     /// Position tolerance of the success test (m), 0.002 to 0.1; 0 (or

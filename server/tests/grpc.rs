@@ -883,8 +883,199 @@ async fn health_is_serving_and_reflection_lists_the_services() {
         "switchpush.v1.ModelService",
         "switchpush.v1.PlanService",
         "switchpush.v1.WorkerService",
+        "grpc.reflection.v1.ServerReflection",
+        "grpc.reflection.v1alpha.ServerReflection",
     ] {
         assert!(names.iter().any(|n| n == want), "{want} missing from {names:?}");
     }
+
+    // Issue 11: v1alpha too (grpcio-reflection and older tools speak only
+    // it): the same services, and a service's file.
+    {
+        use tonic_reflection::pb::v1alpha::ServerReflectionRequest;
+        use tonic_reflection::pb::v1alpha::server_reflection_client::ServerReflectionClient;
+        use tonic_reflection::pb::v1alpha::server_reflection_request::MessageRequest;
+        use tonic_reflection::pb::v1alpha::server_reflection_response::MessageResponse;
+        let mut refl = ServerReflectionClient::new(s.channel().await);
+        let reqs = vec![
+            ServerReflectionRequest {
+                host: String::new(),
+                message_request: Some(MessageRequest::ListServices(String::new())),
+            },
+            ServerReflectionRequest {
+                host: String::new(),
+                message_request: Some(MessageRequest::FileContainingSymbol("switchpush.v1.TaskService".into())),
+            },
+        ];
+        let mut stream = step(
+            "v1alpha reflection",
+            refl.server_reflection_info(tokio_stream::iter(reqs)),
+        )
+        .await
+        .expect("v1alpha reflection is served")
+        .into_inner();
+        let r = step("v1alpha list", stream.message()).await.unwrap().expect("a reply");
+        let Some(MessageResponse::ListServicesResponse(list)) = r.message_response else {
+            panic!("expected a service list, got {:?}", r.message_response)
+        };
+        let alpha: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+        for want in &names {
+            assert!(alpha.contains(want), "v1alpha: {want} missing from {alpha:?}");
+        }
+        let r = step("v1alpha file", stream.message()).await.unwrap().expect("a reply");
+        let Some(MessageResponse::FileDescriptorResponse(files)) = r.message_response else {
+            panic!("expected a file descriptor, got {:?}", r.message_response)
+        };
+        assert!(!files.file_descriptor_proto.is_empty());
+    }
+    s.stop().await;
+}
+
+/// Issue 11: a training configuration is checked whole at submit, by the
+/// parser the worker runs: unknown keys, unbounded counts, a goal outside
+/// the workspace and a margin that leaves no room are refused, naming the
+/// key; nothing is queued.
+#[tokio::test]
+async fn train_configs_are_checked_whole_at_submit() {
+    let s = TestServer::start(true).await;
+    let mut c = clients(&s).await;
+    let with_config = |config: &str| {
+        let mut r = train("T");
+        if let Some(pb::submit_task_request::Spec::Train(t)) = &mut r.spec {
+            t.config_json = config.into();
+        }
+        r
+    };
+    let cases = [
+        (
+            r#"{"eval_episodes": 1000000000, "episodes_per_epoch": 1}"#,
+            "train.config_json.eval_episodes",
+        ),
+        (r#"{"pusher_raduis": 0.01}"#, "train.config_json.pusher_raduis"),
+        (
+            r#"{"targets": {"eval_episode": 5}}"#,
+            "train.config_json.targets.eval_episode",
+        ),
+        (r#"{"goal": [1e308, 0, 0]}"#, "train.config_json.goal"),
+        (r#"{"goal": [0.4, 0.0, 0.0]}"#, "train.config_json.goal"),
+        (r#"{"start_margin": 1}"#, "train.config_json.start_margin"),
+        (
+            r#"{"episodes_per_epoch": 100000}"#,
+            "train.config_json.episodes_per_epoch",
+        ),
+        (r#"{"replay_capacity": 10000000}"#, "train.config_json.replay_capacity"),
+        (r#"{"batch_size": 65536}"#, "train.config_json.batch_size"),
+        (r#"{"warmup": 1000000}"#, "train.config_json.warmup"),
+        (r#"{"updates_per_step": 1000}"#, "train.config_json.updates_per_step"),
+        (r#"{"target_update": 100000000}"#, "train.config_json.target_update"),
+        (
+            r#"{"epsilon_decay_epochs": 1000000000}"#,
+            "train.config_json.epsilon_decay_epochs",
+        ),
+        (r#"{"net": {"hidden": [1024, 1024]}}"#, "train.config_json.net.hidden"),
+        (
+            r#"{"targets": {"eval_episodes": 1000000}}"#,
+            "train.config_json.targets.eval_episodes",
+        ),
+        (
+            r#"{"targets": {"screen_episodes": 1000000}}"#,
+            "train.config_json.targets.screen_episodes",
+        ),
+        (
+            r#"{"targets": {"max_epochs": 1000000}}"#,
+            "train.config_json.targets.max_epochs",
+        ),
+        (r#"{"batch_size": "lots"}"#, "train.config_json.batch_size"),
+        ("[]", "train.config_json"),
+    ];
+    for (config, field) in cases {
+        let e = step("submit", c.tasks.submit_task(with_config(config)))
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument, "{config}: {}", e.message());
+        assert!(
+            e.message().starts_with(&format!("{field}: ")),
+            "{config}: {}",
+            e.message()
+        );
+    }
+    let mut long = train("T");
+    if let Some(pb::submit_task_request::Spec::Train(t)) = &mut long.spec {
+        t.epochs = 10_001;
+    }
+    let e = step("submit", c.tasks.submit_task(long)).await.unwrap_err();
+    assert!(e.message().starts_with("train.epochs: "), "{}", e.message());
+    let mut many = evaluate("T");
+    if let Some(pb::submit_task_request::Spec::Evaluate(t)) = &mut many.spec {
+        t.episodes = 10_001;
+    }
+    let e = step("submit", c.tasks.submit_task(many)).await.unwrap_err();
+    assert!(e.message().starts_with("evaluate.episodes: "), "{}", e.message());
+    let none = step("list", c.tasks.list_tasks(pb::ListTasksRequest::default()))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(none.tasks.is_empty(), "{:?}", none.tasks);
+
+    // The bounds themselves, and the worker's own keys, are accepted.
+    let ok = r#"{"eval_episodes": 10000, "eval_seed": 3, "episodes_per_epoch": 1000,
+        "net": {"hidden": [256, 256]}, "goal": [0.1, -0.1, 1.0], "start_margin": 0.05,
+        "targets": {"max_epochs": 10000}}"#;
+    let t = step("submit", c.tasks.submit_task(with_config(ok)))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(t.state, pb::TaskState::Queued as i32);
+    s.stop().await;
+}
+
+/// Issue 11: an error quotes at most a short prefix of a request value, so
+/// a huge name or model id cannot push the status over a client's header
+/// limit (a default Python client then saw RESOURCE_EXHAUSTED).
+#[tokio::test]
+async fn errors_do_not_echo_oversized_values() {
+    let s = TestServer::start(true).await;
+    let mut c = clients(&s).await;
+    let name = "a".repeat(100_000);
+    let e = step(
+        "get",
+        c.objects.get_object(pb::GetObjectRequest {
+            name: name.clone(),
+            version: 0,
+        }),
+    )
+    .await
+    .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound, "{}", e.message());
+    assert!(e.message().len() <= 1024, "{} bytes", e.message().len());
+    assert!(e.message().starts_with("name: object \"aaaa"), "{}", e.message());
+    assert!(e.message().contains("(100000 bytes)"), "{}", e.message());
+
+    let mut reg = square(&name, 0.1);
+    reg.name = "é".repeat(50_000);
+    let e = step("register", c.objects.register_object(reg)).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument, "{}", e.message());
+    assert!(e.message().len() <= 1024, "{} bytes", e.message().len());
+
+    let model = "m".repeat(3 << 20);
+    let mut ev = evaluate("T");
+    if let Some(pb::submit_task_request::Spec::Evaluate(t)) = &mut ev.spec {
+        t.model = model;
+    }
+    let e = step("submit", c.tasks.submit_task(ev)).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument, "{}", e.message());
+    assert!(e.message().starts_with("evaluate.model: "), "{}", e.message());
+    assert!(e.message().len() <= 1024, "{} bytes", e.message().len());
+
+    let e = step(
+        "get task",
+        c.tasks.get_task(pb::GetTaskRequest {
+            id: "t".repeat(1 << 20),
+        }),
+    )
+    .await
+    .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound, "{}", e.message());
+    assert!(e.message().len() <= 1024, "{} bytes", e.message().len());
     s.stop().await;
 }

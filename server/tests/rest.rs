@@ -339,6 +339,74 @@ async fn rest_errors_name_the_field() {
     s.stop().await;
 }
 
+/// Issue 11: a REST submission's training configuration is checked whole
+/// (the field named in the body), and no error echoes a huge value whole.
+#[tokio::test]
+async fn rest_refuses_bad_train_configs_and_caps_echoed_values() {
+    let s = TestServer::start(true).await;
+    let submit = |config: &str| json!({"train": {"object": "T", "epochs": 1, "config_json": config}});
+    for (config, field) in [
+        (
+            r#"{"eval_episodes": 1000000000, "episodes_per_epoch": 1}"#,
+            "train.config_json.eval_episodes",
+        ),
+        (r#"{"colour": "red"}"#, "train.config_json.colour"),
+        (r#"{"goal": [0, 0.3, 0]}"#, "train.config_json.goal"),
+        (r#"{"start_margin": 0.3}"#, "train.config_json.start_margin"),
+        (
+            r#"{"optimizer": {"kind": "adam", "lr": 0.1}}"#,
+            "train.config_json.optimizer.lr",
+        ),
+    ] {
+        let (status, e) = json(s.http, "POST", "/api/v1/tasks", T, Some(submit(config))).await;
+        assert_eq!(status, 400, "{config}: {e}");
+        let (code, f, message) = error_of(&e);
+        assert_eq!((code, f), ("INVALID_ARGUMENT", field), "{config}: {e}");
+        assert!(message.starts_with(&format!("{field}: ")), "{config}: {message}");
+    }
+    let (status, e) = json(
+        s.http,
+        "POST",
+        "/api/v1/tasks",
+        T,
+        Some(json!({"evaluate": {"object": "T", "episodes": 1000000}})),
+    )
+    .await;
+    assert_eq!(status, 400);
+    assert_eq!(error_of(&e).1, "evaluate.episodes");
+    let (_, list) = json(s.http, "GET", "/api/v1/tasks", T, None).await;
+    assert_eq!(list["tasks"].as_array().map(Vec::len), Some(0), "{list}");
+
+    // Oversized values come back cut, with their size.
+    // (60 000: the http crate refuses URIs over 64 KiB.)
+    let long = "a".repeat(60_000);
+    let (status, e) = json(s.http, "GET", &format!("/api/v1/objects/{long}"), T, None).await;
+    assert_eq!(status, 404, "{e}");
+    let message = error_of(&e).2;
+    assert!(message.len() <= 1024, "{} bytes", message.len());
+    assert!(message.contains("(60000 bytes)"), "{message}");
+    let big = "m".repeat(1 << 20);
+    for body in [
+        json!({"evaluate": {"object": "T", "model": big}}),
+        json!({"train": {"object": big}}),
+        json!({"train": {"object": "T", "method": big}}),
+        json!({"name": big, "polygon": [{"x": 0, "y": 0}, {"x": 0.1, "y": 0}, {"x": 0, "y": 0.1}]}),
+    ] {
+        let path = if body.get("name").is_some() {
+            "/api/v1/objects"
+        } else {
+            "/api/v1/tasks"
+        };
+        let (status, e) = json(s.http, "POST", path, T, Some(body)).await;
+        assert_eq!(status / 100, 4, "{status}");
+        let (code, field, message) = error_of(&e);
+        assert_eq!(code, "INVALID_ARGUMENT", "{}", &message[..message.len().min(300)]);
+        assert!(!field.is_empty());
+        assert!(message.len() <= 1024, "{path}: {} bytes", message.len());
+    }
+    s.stop().await;
+}
+
 #[tokio::test]
 async fn openapi_document_lists_the_paths() {
     let s = TestServer::start(true).await;

@@ -149,7 +149,14 @@ async fn lease_heartbeat_and_requeue_count_attempts() {
     }
     let t = step("get", store.task(&task.id)).await.unwrap();
     assert_eq!(t.state, TaskState::Failed);
-    assert!(t.error.contains("lease"), "{}", t.error);
+    // Quarantined, saying why (issue 11): not a bare "lease expired".
+    assert!(
+        t.error
+            .starts_with("quarantined after 3 attempts that ended without a result (max_attempts = 3)"),
+        "{}",
+        t.error
+    );
+    assert!(t.error.contains("worker \"w2\""), "{}", t.error);
     let states: Vec<EventBody> = step("events", store.events_after(&task.id, 0, 100))
         .await
         .unwrap()

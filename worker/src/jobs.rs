@@ -193,31 +193,10 @@ fn core_method(m: i32) -> Option<Method> {
 }
 
 /// A train spec's `config_json`: the `TrainConfig` and the worker's
-/// `eval_episodes` and `eval_seed`.
+/// `eval_episodes` and `eval_seed`, parsed and bounded by
+/// [`TrainConfig::from_task_json`] (as the server did at submit).
 pub fn parse_train_config(text: &str) -> Result<(TrainConfig, Option<usize>, Option<u64>), String> {
-    if text.trim().is_empty() {
-        return Ok((TrainConfig::default(), None, None));
-    }
-    let mut v: serde_json::Value =
-        serde_json::from_str(text).map_err(|e| format!("train.config_json: not valid JSON: {e}"))?;
-    let map = v
-        .as_object_mut()
-        .ok_or_else(|| "train.config_json: must be a JSON object".to_string())?;
-    let take_u64 = |map: &mut serde_json::Map<String, serde_json::Value>, k: &str| -> Result<Option<u64>, String> {
-        match map.remove(k) {
-            None => Ok(None),
-            Some(x) => x
-                .as_u64()
-                .map(Some)
-                .ok_or_else(|| format!("train.config_json.{k}: must be a non-negative integer")),
-        }
-    };
-    let episodes = take_u64(map, "eval_episodes")?.map(|n| n as usize);
-    let seed = take_u64(map, "eval_seed")?;
-    let config: TrainConfig =
-        serde_json::from_value(v).map_err(|e| format!("train.config_json: not a valid TrainConfig: {e}"))?;
-    config.validate().map_err(|e| format!("train.config_json.{e}"))?;
-    Ok((config, episodes, seed))
+    TrainConfig::from_task_json(text, "train.config_json")
 }
 
 fn train_job(
@@ -384,6 +363,15 @@ fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Optio
         _ if policy.is_some() => false,
         other => return Err(format!("evaluate.selector: unknown selector {other:?}")),
     };
+    // The server bounds this at submit; a worker checks again before
+    // sizing anything by it.
+    if spec.episodes as usize > TrainConfig::MAX_EVAL_EPISODES {
+        return Err(format!(
+            "evaluate.episodes: must be at most {}, got {}",
+            TrainConfig::MAX_EVAL_EPISODES,
+            spec.episodes
+        ));
+    }
     let exec = Executor::new(object, exec_config).map_err(|e| e.to_string())?;
     let config = EvalConfig {
         episodes: if spec.episodes == 0 {
@@ -453,6 +441,9 @@ mod tests {
                 .starts_with("train.config_json")
         );
         assert!(parse_train_config("[1]").is_err());
+        // Issue 11: the 88 GB allocation is refused, naming the key.
+        let e = parse_train_config(r#"{"eval_episodes": 1000000000, "episodes_per_epoch": 1}"#).unwrap_err();
+        assert!(e.starts_with("train.config_json.eval_episodes:"), "{e}");
     }
 
     #[test]
@@ -484,8 +475,10 @@ mod tests {
     fn tolerances_reach_the_exec_config_and_zero_means_the_papers() {
         let e = with_tolerances(ExecConfig::default(), "evaluate", 0.002, 0.5_f64.to_radians()).unwrap();
         assert_eq!((e.goal_position, e.goal_angle), (0.002, 0.5_f64.to_radians()));
-        let mut trained = ExecConfig::default();
-        trained.goal_position = 0.05;
+        let trained = ExecConfig {
+            goal_position: 0.05,
+            ..ExecConfig::default()
+        };
         let e = with_tolerances(trained, "evaluate", 0.0, 0.0).unwrap();
         assert_eq!((e.goal_position, e.goal_angle), (0.015, 0.0436));
         let err = with_tolerances(ExecConfig::default(), "evaluate", -1.0, 0.0).unwrap_err();

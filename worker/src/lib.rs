@@ -50,8 +50,10 @@
 //!
 //! `config_json` of a train task is a `TrainConfig` (missing fields take
 //! their defaults) plus two worker keys: `eval_episodes` (episodes of the
-//! final evaluation, default [`WorkerConfig::eval_episodes`]) and
-//! `eval_seed` (default 7, as `switchpush train`).
+//! final evaluation, 0 to 10 000, default [`WorkerConfig::eval_episodes`])
+//! and `eval_seed` (default 7, as `switchpush train`). It is parsed and
+//! bounded by `TrainConfig::from_task_json`, which the server also runs at
+//! submit: unknown keys and out-of-range values never reach a worker.
 
 mod jobs;
 mod lease;
