@@ -57,6 +57,41 @@ pub struct Settled {
     pub settled: bool,
     /// How many samples the estimate averages.
     pub samples: usize,
+    /// Standard error of the estimate from the samples' spread: position
+    /// (m, of the 2-D mean) and angle (rad). Success needs the estimate
+    /// within the tolerance less twice these (a noise-only one-sided
+    /// confidence of about 97.7 % that the true pose is within it).
+    pub standard_error: [f64; 2],
+}
+
+impl Settled {
+    /// The estimate from a window of measurements: their mean pose and
+    /// its standard error; `None` for no poses.
+    pub fn of(poses: &[Pose], settled: bool) -> Option<Settled> {
+        let pose = mean_pose(poses)?;
+        let n = poses.len() as f64;
+        let standard_error = if poses.len() < 2 {
+            [0.0, 0.0]
+        } else {
+            let var_p = poses
+                .iter()
+                .map(|p| (p.x - pose.x).powi(2) + (p.y - pose.y).powi(2))
+                .sum::<f64>()
+                / (n - 1.0);
+            let var_a = poses
+                .iter()
+                .map(|p| crate::geometry::wrap_angle(p.theta - pose.theta).powi(2))
+                .sum::<f64>()
+                / (n - 1.0);
+            [(var_p / n).sqrt(), (var_a / n).sqrt()]
+        };
+        Some(Settled {
+            pose,
+            settled,
+            samples: poses.len(),
+            standard_error,
+        })
+    }
 }
 
 /// The mean of poses, θ by its circular mean. `None` for no poses.
@@ -154,11 +189,43 @@ impl Plant for Simulator {
         let away = Simulator::pusher(self) + retreat;
         let _ = self.place_pusher(away);
         let poses: Vec<Pose> = (0..samples.max(1)).map(|_| self.measured_pose()).collect();
-        let pose = mean_pose(&poses).unwrap_or_else(|| self.pose());
-        Ok(Settled {
-            pose,
+        Ok(Settled::of(&poses, true).unwrap_or(Settled {
+            pose: self.pose(),
             settled: true,
-            samples: poses.len(),
-        })
+            samples: 0,
+            standard_error: [0.0, 0.0],
+        }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_settled_estimate_carries_the_standard_error_of_its_mean() {
+        // Four samples ±1 mm about (0.01, 0), ±0.01 rad about 0.
+        let poses = [
+            Pose::new(0.011, 0.0, 0.01),
+            Pose::new(0.009, 0.0, -0.01),
+            Pose::new(0.010, 0.001, 0.01),
+            Pose::new(0.010, -0.001, -0.01),
+        ];
+        let s = Settled::of(&poses, true).unwrap();
+        assert!((s.pose.x - 0.010).abs() < 1e-12 && s.pose.y.abs() < 1e-12 && s.pose.theta.abs() < 1e-12);
+        assert_eq!(s.samples, 4);
+        // Σ|d|² = 4e-6 over n − 1 = 3, /n = 4: √(1/3) mm.
+        assert!(
+            (s.standard_error[0] - (1e-6f64 / 3.0).sqrt()).abs() < 1e-12,
+            "{:?}",
+            s.standard_error
+        );
+        assert!(
+            (s.standard_error[1] - (4e-4f64 / 12.0).sqrt()).abs() < 1e-12,
+            "{:?}",
+            s.standard_error
+        );
+        assert_eq!(Settled::of(&poses[..1], true).unwrap().standard_error, [0.0, 0.0]);
+        assert!(Settled::of(&[], true).is_none());
     }
 }

@@ -236,3 +236,23 @@ fn bad_configuration_names_the_field() {
         .unwrap_err();
     assert!(err.to_string().contains("42"), "{err}");
 }
+
+/// A settled estimate just inside the tolerance is not success when its
+/// noise could put the truth outside: the margin is twice its standard
+/// error (0.5 mm mocap noise, 12 samples: ≈ 0.3 mm).
+#[test]
+fn success_needs_the_settled_estimate_inside_by_twice_its_standard_error() {
+    use switchpush_core::plant::Settled;
+    let exec = Executor::new(Object::builtin("T").unwrap(), ExecConfig::default()).unwrap();
+    let goal = Pose::default();
+    let at = |x: f64| Pose::new(x, 0.0, 0.0);
+    assert!(exec.at_goal(&at(0.0148), &goal));
+    assert!(!exec.at_goal_within(&at(0.0148), &goal, [0.0003, 0.0]));
+    assert!(exec.at_goal_within(&at(0.0145), &goal, [0.0003, 0.0]));
+    let noisy: Vec<Pose> = (0..12)
+        .map(|i| at(0.0148 + if i % 2 == 0 { 0.0005 } else { -0.0005 }))
+        .collect();
+    let s = Settled::of(&noisy, true).unwrap();
+    assert!(s.standard_error[0] > 0.0001, "{:?}", s.standard_error);
+    assert!(!exec.at_goal_within(&s.pose, &goal, [2.0 * s.standard_error[0], 2.0 * s.standard_error[1]]));
+}

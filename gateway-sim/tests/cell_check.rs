@@ -143,7 +143,7 @@ fn each_violation_fails_the_check_that_names_it() {
         let runs: Vec<_> = batch
             .iter()
             .map(|(name, q)| {
-                let (name, q) = (*name, q.clone());
+                let (name, q) = (*name, *q);
                 let id = format!("q-{}", name.replace('_', "-"));
                 (name, std::thread::spawn(move || check(&id, true, q)))
             })

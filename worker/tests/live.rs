@@ -353,7 +353,10 @@ struct Observed {
 /// moves: each round stalls and masks its point, so the episode ends with
 /// no feasible point after six rounds, several seconds) and calls `flip`
 /// 0.6 s in; then `unflip` after `hold` if given.
-fn during_episode(cell_id: &'static str, flip: fn(&Switches), unflip: Option<(Duration, fn(&Switches))>) -> Observed {
+/// A switch flipped back after a pause.
+type Unflip = Option<(Duration, fn(&Switches))>;
+
+fn during_episode(cell_id: &'static str, flip: fn(&Switches), unflip: Unflip) -> Observed {
     let cell = FakeCell::start(cell_id, [0.1, 0.1, 0.0]);
     let session = controller(&cell.endpoint);
     let mut link = CellLink::open(&session, cell_id, LiveConfig::default()).unwrap();

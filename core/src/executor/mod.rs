@@ -232,8 +232,22 @@ impl Executor {
 
     /// Whether `pose` meets the success thresholds.
     pub fn at_goal(&self, pose: &Pose, goal: &Pose) -> bool {
+        self.at_goal_within(pose, goal, [0.0, 0.0])
+    }
+
+    /// Whether `pose` meets the success thresholds less `margin` (position
+    /// m, angle rad): a settled estimate's margin for its own noise.
+    pub fn at_goal_within(&self, pose: &Pose, goal: &Pose, margin: [f64; 2]) -> bool {
         let dp = ((pose.x - goal.x).powi(2) + (pose.y - goal.y).powi(2)).sqrt();
-        dp < self.config.goal_position && wrap_angle(pose.theta - goal.theta).abs() < self.config.goal_angle
+        dp < self.config.goal_position - margin[0]
+            && wrap_angle(pose.theta - goal.theta).abs() < self.config.goal_angle - margin[1]
+    }
+
+    /// Whether a settled estimate is success: at rest, and within the
+    /// tolerances by twice its standard error.
+    fn settled_at_goal(&self, s: &Settled, goal: &Pose) -> bool {
+        let [sp, sa] = s.standard_error;
+        s.settled && self.at_goal_within(&s.pose, goal, [2.0 * sp, 2.0 * sa])
     }
 
     /// The CoM state (x, y, θ) in {W} of a pose of {B}.
@@ -429,7 +443,7 @@ impl Executor {
     /// Whether the episode is over: at the goal, out of the workspace, or
     /// out of decisions.
     fn check_end<P: Plant>(&self, run: &EpisodeRun<P>) -> Option<EpisodeEnd> {
-        let settled_at_goal = run.settled.is_some_and(|s| s.settled) && self.at_goal(&run.measured, &run.goal);
+        let settled_at_goal = run.settled.is_some_and(|s| self.settled_at_goal(&s, &run.goal));
         if run.abort_reason.is_some() {
             Some(EpisodeEnd::Aborted)
         } else if settled_at_goal {
@@ -471,7 +485,7 @@ impl Executor {
             self.settle(run, retreat);
             // The retreat is a repositioning move of the round.
             round.relocation_distance += retreat.norm();
-            if round.end == RoundEnd::Goal && !self.at_goal(&run.measured, &goal) {
+            if round.end == RoundEnd::Goal && !run.settled.is_some_and(|s| self.settled_at_goal(&s, &goal)) {
                 round.end = RoundEnd::GoalNotSettled;
             }
             round.finish = run.measured.as_array();

@@ -682,15 +682,19 @@ impl CellLink {
     /// The mean of the latest `n` samples that arrived after `since`
     /// (all of the latest `n` if `since` is `None`), and how many it took.
     pub(crate) fn mean_since(&self, since: Option<Instant>, n: usize) -> Option<(Pose, usize)> {
-        let poses: Vec<Pose> = self
-            .mocap
+        let poses = self.poses_since(since, n);
+        mean_pose(&poses).map(|p| (p, poses.len()))
+    }
+
+    /// The last `n` samples that arrived after `since` (newest first).
+    pub(crate) fn poses_since(&self, since: Option<Instant>, n: usize) -> Vec<Pose> {
+        self.mocap
             .iter()
             .rev()
             .filter(|(_, at)| since.is_none_or(|s| *at > s))
             .take(n)
             .map(|(m, _)| Pose::new(m.x, m.y, m.theta))
-            .collect();
-        mean_pose(&poses).map(|p| (p, poses.len()))
+            .collect()
     }
 
     /// Pusher centre, and when that state arrived.

@@ -146,10 +146,11 @@ impl<'a> LivePlant<'a> {
             }
         } else {
             // In the plane, around the footprint, from wherever the pusher is.
-            if self.link.height() != PusherHeight::Lowered && self.link.description.can_lift {
-                if !self.motion(CommandMode::Lower, 0.0, 0.0, 0.0)? {
-                    return Ok(false);
-                }
+            if self.link.height() != PusherHeight::Lowered
+                && self.link.description.can_lift
+                && !self.motion(CommandMode::Lower, 0.0, 0.0, 0.0)?
+            {
+                return Ok(false);
             }
             let r = self.pusher_radius();
             let from = pose.to_body(self.pusher());
@@ -296,14 +297,12 @@ impl Plant for LivePlant<'_> {
             Err(Interrupt::Halted(_) | Interrupt::Deadline) => false,
             Err(Interrupt::Abort(e)) => return Err(e),
         };
-        let (pose, n) = self
-            .link
-            .mean_since(since, window)
-            .unwrap_or_else(|| (self.link.pose(), 1));
-        Ok(Settled {
-            pose,
+        let poses = self.link.poses_since(since, window);
+        Ok(Settled::of(&poses, settled).unwrap_or(Settled {
+            pose: self.link.pose(),
             settled,
-            samples: n,
-        })
+            samples: 1,
+            standard_error: [0.0, 0.0],
+        }))
     }
 }
