@@ -239,6 +239,9 @@ fn train_job(
         eval_episodes,
         eval_seed,
     };
+    // A cancel reaches every phase (training episodes, the held-out
+    // checks, the final evaluation) at its next episode.
+    trainer.set_cancel(job.cancel.clone());
     let mut hooks = TrainHooks { job, ckpt: &ckpt };
     let out = match train_loop(&mut trainer, &plan, &mut hooks).map_err(|JobError(e)| e)? {
         LoopEnd::Finished(out) => out,

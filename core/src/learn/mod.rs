@@ -102,6 +102,9 @@ use thiserror::Error;
 /// Errors of training, model files and checkpoints.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum LearnError {
+    /// [`Trainer::set_cancel`]'s flag was raised.
+    #[error("cancelled")]
+    Cancelled,
     #[error("{field}: {message}")]
     BadConfig { field: &'static str, message: String },
     #[error(transparent)]

@@ -21,6 +21,8 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// The first word of a checkpoint file.
@@ -214,6 +216,10 @@ pub struct Trainer {
     episodes: u64,
     metrics: Vec<EpochMetrics>,
     progress: Progress,
+    /// Raised from elsewhere (a worker's cancel) to stop at the next
+    /// episode of any phase: training, the held-out checks, the final
+    /// evaluation.
+    cancel: Option<Arc<AtomicBool>>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -287,6 +293,7 @@ impl Trainer {
             episodes: 0,
             metrics: Vec::new(),
             progress: Progress::default(),
+            cancel: None,
         })
     }
 
@@ -387,6 +394,19 @@ impl Trainer {
         Ok(())
     }
 
+    /// Stops every phase at its next episode with [`LearnError::Cancelled`]
+    /// once `flag` is raised.
+    pub fn set_cancel(&mut self, flag: Arc<AtomicBool>) {
+        self.cancel = Some(flag);
+    }
+
+    fn check_cancel(&self) -> Result<(), LearnError> {
+        match &self.cancel {
+            Some(f) if f.load(Ordering::SeqCst) => Err(LearnError::Cancelled),
+            _ => Ok(()),
+        }
+    }
+
     /// A random start pose (`eval::draw_start`: reachable, on the table)
     /// and simulator seed from the trainer's RNG.
     fn draw_start(&mut self) -> Result<(Pose, u64), LearnError> {
@@ -465,6 +485,7 @@ impl Trainer {
         let (mut q_sum, mut q_n) = (0.0f64, 0usize);
         let episodes = self.config.episodes_per_epoch;
         for _ in 0..episodes {
+            self.check_cancel()?;
             let (start, sim_seed) = self.draw_start()?;
             let t0 = Instant::now();
             let mut run = self.exec.start(start, goal, sim_seed, false)?;
@@ -622,6 +643,7 @@ impl Trainer {
         };
         let (mut run_n, mut ok, mut failures, mut decisions, mut aborted) = (0, 0, 0, 0, false);
         for (start, s) in eval::starts(&self.exec, &config)? {
+            self.check_cancel()?;
             let run = self.exec.start(start, config.goal, s, false)?;
             let e = self.exec.run_to_end(run, &mut policy)?;
             run_n += 1;
@@ -656,8 +678,16 @@ impl Trainer {
             goal: self.goal(),
             start_margin: self.config.start_margin,
         };
-        let mut make = |_: u64| Box::new(policy.clone()) as Box<dyn crate::executor::Selector>;
-        let (s, _) = eval::evaluate(&self.exec, &config, &mut make)?;
+        // `eval::evaluate`, one episode at a time so a cancel reaches it.
+        let mut episodes = Vec::with_capacity(config.episodes);
+        for (start, seed) in eval::starts(&self.exec, &config)? {
+            self.check_cancel()?;
+            let mut selector = policy.clone();
+            let run = self.exec.start(start, config.goal, seed, false)?;
+            let e = self.exec.run_to_end(run, &mut selector)?;
+            episodes.push(eval::EvalEpisode::of(start, seed, &e));
+        }
+        let s = eval::summarise(&episodes);
         Ok(EvalRecord {
             seed,
             episodes: s.episodes,

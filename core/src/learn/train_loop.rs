@@ -79,7 +79,10 @@ pub fn train_loop<H: LoopHooks>(trainer: &mut Trainer, plan: &LoopPlan, hooks: &
         if hooks.cancelled() {
             return Ok(LoopEnd::Cancelled);
         }
-        let m = trainer.train_epoch(!fixed)?;
+        let m = match trainer.train_epoch(!fixed) {
+            Err(LearnError::Cancelled) => return Ok(LoopEnd::Cancelled),
+            m => m?,
+        };
         hooks.epoch_done(trainer, &m)?;
     }
     if hooks.cancelled() {
@@ -87,7 +90,10 @@ pub fn train_loop<H: LoopHooks>(trainer: &mut Trainer, plan: &LoopPlan, hooks: &
     }
     hooks.epochs_finished(trainer)?;
     let final_eval = if plan.eval_episodes > 0 {
-        Some(trainer.final_evaluation(plan.eval_episodes, plan.eval_seed)?)
+        match trainer.final_evaluation(plan.eval_episodes, plan.eval_seed) {
+            Err(LearnError::Cancelled) => return Ok(LoopEnd::Cancelled),
+            e => Some(e?),
+        }
     } else {
         None
     };
@@ -188,6 +194,41 @@ mod tests {
         assert_eq!(hooks.epochs, [1]);
         assert_eq!(hooks.finished, 0);
         assert_eq!(t.epoch(), 1);
+    }
+
+    /// A cancel raised once the epochs are done (as a worker's cancel can
+    /// arrive during the final evaluation) stops the evaluation at its
+    /// next episode: the run ends cancelled, not with a model.
+    #[test]
+    fn a_cancel_during_the_final_evaluation_stops_it() {
+        use std::sync::Arc;
+        use std::sync::atomic::{AtomicBool, Ordering};
+        struct CancelAtTheEnd(Arc<AtomicBool>);
+        impl LoopHooks for CancelAtTheEnd {
+            type Error = LearnError;
+            fn epoch_done(&mut self, _: &Trainer, _: &EpochMetrics) -> Result<(), LearnError> {
+                Ok(())
+            }
+            fn epochs_finished(&mut self, _: &Trainer) -> Result<(), LearnError> {
+                self.0.store(true, Ordering::SeqCst);
+                Ok(())
+            }
+        }
+        let plan = LoopPlan {
+            epochs: Some(1),
+            max_epochs: None,
+            eval_episodes: 50,
+            eval_seed: 7,
+        };
+        let mut t = small();
+        let flag = Arc::new(AtomicBool::new(false));
+        t.set_cancel(flag.clone());
+        let end = train_loop(&mut t, &plan, &mut CancelAtTheEnd(flag)).unwrap();
+        assert_eq!(end, LoopEnd::Cancelled);
+        // And during training: the next episode stops the epoch.
+        let mut t = small();
+        t.set_cancel(Arc::new(AtomicBool::new(true)));
+        assert!(matches!(t.train_epoch(true), Err(LearnError::Cancelled)));
     }
 
     #[test]
