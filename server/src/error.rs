@@ -235,7 +235,15 @@ impl axum::response::IntoResponse for ApiError {
                 message: e.message,
             },
         };
-        (status, axum::Json(body)).into_response()
+        let mut resp = (status, axum::Json(body)).into_response();
+        // RFC 9110 §11.6.1 / RFC 6750 §3: a 401 says which scheme to use.
+        if status == axum::http::StatusCode::UNAUTHORIZED {
+            resp.headers_mut().insert(
+                axum::http::header::WWW_AUTHENTICATE,
+                axum::http::HeaderValue::from_static("Bearer realm=\"switchpush\""),
+            );
+        }
+        resp
     }
 }
 

@@ -331,6 +331,16 @@ async fn rest_errors_name_the_field() {
     assert_eq!(error_of(&e).0, "UNAUTHENTICATED");
     let (status, _) = json(s.http, "GET", "/api/v1/objects", Some("guess"), None).await;
     assert_eq!(status, 401);
+    // A 401 names the scheme to use (RFC 6750 §3).
+    for token in [None, Some("guess")] {
+        let (status, headers) = get_headers(s.http, "/api/v1/objects", token).await;
+        assert_eq!(status, 401);
+        assert_eq!(
+            headers.get("www-authenticate").and_then(|v| v.to_str().ok()),
+            Some("Bearer realm=\"switchpush\""),
+            "{token:?}"
+        );
+    }
     let (status, e) = json(s.http, "GET", "/api/v1/objects", Some(WORKER_TOKEN), None).await;
     assert_eq!(status, 403);
     assert_eq!(error_of(&e).0, "PERMISSION_DENIED");

@@ -160,6 +160,25 @@ pub async fn http(
     Ok((status, bytes.to_vec()))
 }
 
+/// A GET's status and response headers; panics on transport errors.
+pub async fn get_headers(addr: SocketAddr, path: &str, token: Option<&str>) -> (u16, axum::http::HeaderMap) {
+    use http_body_util::Full;
+    use hyper_util::client::legacy::Client;
+    use hyper_util::rt::TokioExecutor;
+    let client: Client<_, Full<bytes_alias::Bytes>> = Client::builder(TokioExecutor::new()).build_http();
+    let mut b = axum::http::Request::builder()
+        .method("GET")
+        .uri(format!("http://{addr}{path}"));
+    if let Some(t) = token {
+        b = b.header("authorization", format!("Bearer {t}"));
+    }
+    let req = b.body(Full::new(bytes_alias::Bytes::new())).expect("a request");
+    let resp = step(path, async { client.request(req).await.map_err(|e| e.to_string()) })
+        .await
+        .expect("http");
+    (resp.status().as_u16(), resp.headers().clone())
+}
+
 pub async fn http_get(addr: SocketAddr, path: &str, token: Option<&str>) -> Result<(u16, Vec<u8>), String> {
     http(addr, "GET", path, token, None).await
 }
