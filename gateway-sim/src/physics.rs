@@ -303,8 +303,8 @@ impl World {
             .additional_mass_properties(mprops)
             .can_sleep(true);
         let object_handle = pw.insert_body(body);
-        let mut parts = Vec::with_capacity(pieces.len());
-        for (k, piece) in pieces.iter().enumerate() {
+        // A massless prism of height `h` over a convex piece, in `groups`.
+        let prism = |k: usize, piece: &[[f64; 2]], groups: InteractionGroups, user_data: u128| {
             let pts: Vec<Vector> = piece
                 .iter()
                 .flat_map(|p| [v3(p[0], p[1], 0.0), v3(p[0], p[1], h)])
@@ -313,18 +313,25 @@ impl World {
                 object: object.name().to_string(),
                 message: format!("convex part {k} is degenerate"),
             })?;
-            let collider = builder
-                .density(0.0)
-                .friction(1.0)
-                .friction_combine_rule(CoefficientCombineRule::Multiply)
-                .restitution(0.0)
-                .user_data((part_weights[k] as f32).to_bits() as u128);
-            let collider = if split {
-                collider.collision_groups(InteractionGroups::new(SUPPORT, TABLE, InteractionTestMode::And))
-            } else {
-                collider
-            };
-            parts.push(pw.insert_collider(collider, Some(object_handle)));
+            Ok::<_, SimError>(
+                builder
+                    .density(0.0)
+                    .friction(1.0)
+                    .friction_combine_rule(CoefficientCombineRule::Multiply)
+                    .restitution(0.0)
+                    .collision_groups(groups)
+                    .user_data(user_data),
+            )
+        };
+        let support_groups = if split {
+            InteractionGroups::new(SUPPORT, TABLE, InteractionTestMode::And)
+        } else {
+            InteractionGroups::all()
+        };
+        let mut parts = Vec::with_capacity(pieces.len());
+        for (k, piece) in pieces.iter().enumerate() {
+            let weight = (part_weights[k] as f32).to_bits() as u128;
+            parts.push(pw.insert_collider(prism(k, piece, support_groups, weight)?, Some(object_handle)));
         }
         // A split support's grid cells carry the table contact only: a
         // sphere pressed on the seam between two cells meets their inner
@@ -333,23 +340,10 @@ impl World {
         // pusher collides with the footprint's own convex pieces instead,
         // which never touch the table.
         let shape = if split {
+            let groups = InteractionGroups::new(SHAPE, PUSHER, InteractionTestMode::And);
             let mut shape = Vec::with_capacity(shape_pieces.len());
             for (k, piece) in shape_pieces.iter().enumerate() {
-                let pts: Vec<Vector> = piece
-                    .iter()
-                    .flat_map(|p| [v3(p[0], p[1], 0.0), v3(p[0], p[1], h)])
-                    .collect();
-                let builder = ColliderBuilder::convex_hull(&pts).ok_or_else(|| SimError::Geometry {
-                    object: object.name().to_string(),
-                    message: format!("convex piece {k} is degenerate"),
-                })?;
-                let collider = builder
-                    .density(0.0)
-                    .friction(1.0)
-                    .friction_combine_rule(CoefficientCombineRule::Multiply)
-                    .restitution(0.0)
-                    .collision_groups(InteractionGroups::new(SHAPE, PUSHER, InteractionTestMode::And));
-                shape.push(pw.insert_collider(collider, Some(object_handle)));
+                shape.push(pw.insert_collider(prism(k, piece, groups, 0)?, Some(object_handle)));
             }
             shape
         } else {

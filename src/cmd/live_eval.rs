@@ -32,7 +32,7 @@ use switchpush_core::eval::{CANONICAL_CASES, EvalConfig, starts};
 use switchpush_core::executor::Executor;
 use switchpush_core::learn::{TrainConfig, Trainer};
 use switchpush_gateway_sim::{SimCell, SimCellConfig, Variation, VariationPart, free_loopback_endpoint, park_position};
-use switchpush_worker::live::{CellLink, LatencyStats, LiveConfig, run_live_episode};
+use switchpush_worker::live::{CellLink, LatencyStats, LiveConfig, LiveEpisode, run_live_episode};
 use switchpush_worker::threads::{JobPriority, spawn_job};
 
 #[derive(Args)]
@@ -188,10 +188,30 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
             switchpush_core::geometry::wrap_angle(d.theta - goal.theta).abs(),
         )
     };
-    let truly_at_goal = |truth: [f64; 3]| {
-        let (p, t) = true_error(truth);
-        p <= config.goal_position && t <= config.goal_angle
-    };
+    // One episode's record: what the controller declared, and the truth.
+    let outcome =
+        |index: usize, variation: Option<Variation>, case: String, start: [f64; 3], e: LiveEpisode, truth: [f64; 3]| {
+            let (p, t) = true_error(truth);
+            let ep = e.episode;
+            Outcome {
+                index,
+                variation,
+                case,
+                start,
+                success: ep.success,
+                true_success: p <= config.goal_position && t <= config.goal_angle,
+                end: format!("{:?}", ep.end),
+                abort_reason: ep.abort_reason,
+                decisions: ep.decisions,
+                path_length: ep.path_length,
+                wall_time_s: ep.wall_time_s,
+                final_error_mm: p * 1e3,
+                final_angle_error_deg: t.to_degrees(),
+                rounds: ep.rounds,
+                latencies: e.latencies,
+                parts: e.latency_parts,
+            }
+        };
     let cases = Arc::new(Mutex::new(cases));
 
     // The cells on one session listening on loopback; the controller on another.
@@ -322,25 +342,10 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                             let mut sel = make_selector(n)?;
                             let e = run_live_episode(&mut link, object, goal, sel.as_mut(), config)?;
                             let truth = cell.true_pose();
-                            let ep = e.episode;
-                            results.lock().map_err(|_| anyhow!("poisoned"))?.push(Outcome {
-                                index,
-                                variation: None,
-                                case,
-                                start,
-                                success: ep.success,
-                                true_success: truly_at_goal(truth),
-                                end: format!("{:?}", ep.end),
-                                abort_reason: ep.abort_reason.clone(),
-                                decisions: ep.decisions,
-                                path_length: ep.path_length,
-                                wall_time_s: ep.wall_time_s,
-                                final_error_mm: true_error(truth).0 * 1e3,
-                                final_angle_error_deg: true_error(truth).1.to_degrees(),
-                                rounds: ep.rounds.clone(),
-                                latencies: e.latencies,
-                                parts: e.latency_parts,
-                            });
+                            results
+                                .lock()
+                                .map_err(|_| anyhow!("poisoned"))?
+                                .push(outcome(index, None, case, start, e, truth));
                         }
                     };
                     if let Err(e) = run()
@@ -384,25 +389,14 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                         drop(link);
                         cell.stop().with_context(|| format!("stopping cell {id}"))?;
                         let e = e?;
-                        let ep = e.episode;
-                        results.lock().map_err(|_| anyhow!("poisoned"))?.push(Outcome {
+                        results.lock().map_err(|_| anyhow!("poisoned"))?.push(outcome(
                             index,
-                            variation: Some(variation),
+                            Some(variation),
                             case,
                             start,
-                            success: ep.success,
-                            true_success: truly_at_goal(truth),
-                            end: format!("{:?}", ep.end),
-                            abort_reason: ep.abort_reason.clone(),
-                            decisions: ep.decisions,
-                            path_length: ep.path_length,
-                            wall_time_s: ep.wall_time_s,
-                            final_error_mm: true_error(truth).0 * 1e3,
-                            final_angle_error_deg: true_error(truth).1.to_degrees(),
-                            rounds: ep.rounds.clone(),
-                            latencies: e.latencies,
-                            parts: e.latency_parts,
-                        });
+                            e,
+                            truth,
+                        ));
                     }
                 };
                 if let Err(e) = run()
