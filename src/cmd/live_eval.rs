@@ -459,8 +459,14 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
     let timing_aborts = results
         .iter()
         .filter(|r| {
+            // Directly, or as the last of too many interruptions in a row
+            // ("more than 3 interruptions in a row; the last: stale mocap …",
+            // "relocation interrupted 4 times").
             r.abort_reason.as_deref().is_some_and(|w| {
-                w.starts_with("stale mocap") || w.starts_with("cell lost") || w.contains("command timeout")
+                w.contains("stale mocap")
+                    || w.contains("cell lost")
+                    || w.contains("command timeout")
+                    || w.starts_with("relocation interrupted")
             })
         })
         .count();
