@@ -15,7 +15,8 @@
 //!    whose every waypoint is inside the workspace (a lifting pusher moves
 //!    in a straight line between two points of the convex workspace);
 //! 3. it does not **repeat a stalled round**: a round from this point that
-//!    did not move the object (less than [`NO_MOVE_POSITION`] and
+//!    did not move the object (the pusher pushed less than
+//!    [`NO_MOVE_POSITION`], or the object moved less than it and
 //!    [`NO_MOVE_ANGLE`]) from (nearly) the same measured state
 //!    ([`SAME_STATE_POSITION`], [`SAME_STATE_ANGLE`]) would do the same
 //!    again, so that point is masked from that state on. This is what ends
@@ -142,10 +143,18 @@ pub struct StallMemory {
 
 impl StallMemory {
     /// Remembers a round from `point` that started at `start` and ended at
-    /// `finish` if it did not move the object.
-    pub fn note(&mut self, point: u32, start: Pose, finish: Pose) {
-        let moved = (finish.x - start.x).hypot(finish.y - start.y) >= NO_MOVE_POSITION
-            || wrap_angle(finish.theta - start.theta).abs() >= NO_MOVE_ANGLE;
+    /// `finish`, the pusher travelling `pushed` (m) while pushing, if it did
+    /// not move the object: if it pushed less than [`NO_MOVE_POSITION`]
+    /// (the MPC's best input from there was to stay put), or the measured
+    /// pose moved less than [`NO_MOVE_POSITION`] and [`NO_MOVE_ANGLE`]. The
+    /// pushed distance is the pusher's own, exact position; two noisy
+    /// measurements of an object at rest differ by more than 1 mm about a
+    /// third of the time under 0.5 mm mocap noise, so the poses alone let
+    /// a round that never touched the object pass for one that moved it.
+    pub fn note(&mut self, point: u32, start: Pose, finish: Pose, pushed: f64) {
+        let moved = pushed >= NO_MOVE_POSITION
+            && ((finish.x - start.x).hypot(finish.y - start.y) >= NO_MOVE_POSITION
+                || wrap_angle(finish.theta - start.theta).abs() >= NO_MOVE_ANGLE);
         if !moved {
             self.entries.push((point, start));
         }
@@ -237,4 +246,34 @@ fn judge_point(input: &FeasibilityInput<'_>, id: u32) -> Option<Infeasible> {
         return Some(Infeasible::RepeatsStall { from: s.as_array() });
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_round_that_never_pushed_is_a_stall_whatever_the_noisy_poses_say() {
+        let mut m = StallMemory::default();
+        // Two samples of an object at rest, 1.5 mm apart by noise alone.
+        let start = Pose::new(0.0, 0.02, 0.1);
+        let finish = Pose::new(0.0012, 0.0209, 0.1);
+        m.note(4, start, finish, 0.0);
+        assert_eq!(m.repeats(4, &Pose::new(0.0011, 0.0205, 0.1)), Some(start));
+        assert_eq!(m.repeats(3, &start), None, "only the point that stalled is masked");
+        // Far from that state the point may be tried again.
+        assert_eq!(m.repeats(4, &Pose::new(0.01, 0.02, 0.1)), None);
+    }
+
+    #[test]
+    fn a_round_that_pushed_and_moved_the_object_is_not_a_stall() {
+        let mut m = StallMemory::default();
+        let start = Pose::new(0.0, 0.02, 0.1);
+        m.note(2, start, Pose::new(0.0, 0.015, 0.1), 0.005);
+        assert!(m.is_empty());
+        // Pushed, but the object did not follow (separation, or a push
+        // against the table's friction that the object resisted).
+        m.note(2, start, Pose::new(0.0002, 0.0201, 0.1), 0.004);
+        assert_eq!(m.repeats(2, &start), Some(start));
+    }
 }

@@ -35,6 +35,7 @@ pub mod geometry;
 pub mod learn;
 pub mod limit_surface;
 pub mod mcr;
+pub mod model_check;
 pub mod motion_cone;
 pub mod mpc;
 pub mod object;

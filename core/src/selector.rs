@@ -40,7 +40,7 @@ pub struct DecisionState<'a> {
 
 /// The model parameters that matter for a round: the limit-surface ratio
 /// h (m) and the contact friction μ_c.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ModelParams {
     pub h: f64,
     pub mu_c: f64,

@@ -45,6 +45,10 @@ pub struct ExecArgs {
     /// Pusher speed for simulated time (m/s).
     #[arg(long = "pusher-speed", default_value = "0.05", value_parser = crate::args::finite)]
     pusher_speed: f64,
+    /// Keep the nominal h and μ_c: no on-line estimate of them from the
+    /// pushes (docs/control.md, "What is estimated").
+    #[arg(long = "no-adapt")]
+    no_adapt: bool,
 }
 
 impl ExecArgs {
@@ -69,6 +73,7 @@ impl ExecArgs {
         };
         config.sim.mu_c = self.mu_c;
         config.mpc.mu_c = self.mu_c;
+        config.adapt = !self.no_adapt;
         if self.planar {
             config.relocation = RelocationMode::Planar;
         }

@@ -27,13 +27,14 @@ mod config;
 mod record;
 
 pub use config::{ExecConfig, Method};
-pub use record::{Episode, EpisodeEnd, Round, RoundEnd, SolveStats, TrajectoryPoint};
+pub use record::{Episode, EpisodeEnd, ModelEstimate, Round, RoundEnd, SolveStats, TrajectoryPoint};
 
 use crate::estimate::{EstimatorConfig, ParamEstimator, PushObservation};
 use crate::feasibility::{self, Feasibility, FeasibilityInput, StallMemory};
 use crate::geometry::{Pose, wrap_angle};
 use crate::limit_surface::LimitSurface;
 use crate::mcr::Mcr;
+use crate::model_check::ModelCheck;
 use crate::mpc::MpcController;
 use crate::object::{Object, PushPoint};
 use crate::plant::{Approach, Plant, PlantError, Settled};
@@ -101,6 +102,8 @@ pub struct EpisodeRun<P: Plant = Simulator> {
     settled: Option<Settled>,
     /// The episode's on-line estimate of h and μ_c (`ExecConfig::adapt`).
     estimator: Option<ParamEstimator>,
+    /// How well the nominal and estimated models have predicted the pushes.
+    model_check: ModelCheck,
 }
 
 impl<P: Plant> EpisodeRun<P> {
@@ -168,14 +171,24 @@ impl<P: Plant> EpisodeRun<P> {
 
     /// The estimated model, once trusted: h once its posterior spread is
     /// within 10 %, μ_c once a sliding push has been seen (docs/control.md).
+    ///
+    /// Of the trusted estimate, the nominal model and their two mixes, the
+    /// one that has predicted the episode's pushes best
+    /// ([`crate::model_check`]); `None` when that is the nominal model.
     pub fn model(&self) -> Option<ModelParams> {
         let e = self.estimator.as_ref()?;
         let h_ok = e.h_trusted(0.1);
         let mu_ok = e.slides() > 0;
-        (h_ok || mu_ok).then(|| ModelParams {
-            h: if h_ok { e.h() } else { e.nominal_h() },
-            mu_c: if mu_ok { e.mu_c() } else { e.nominal_mu_c() },
-        })
+        if !(h_ok || mu_ok) {
+            return None;
+        }
+        let nominal = [e.nominal_h(), e.nominal_mu_c()];
+        let estimate = [
+            if h_ok { e.h() } else { nominal[0] },
+            if mu_ok { e.mu_c() } else { nominal[1] },
+        ];
+        let [h, mu_c] = self.model_check.choose(nominal, estimate);
+        ([h, mu_c] != nominal).then_some(ModelParams { h, mu_c })
     }
 
     /// The estimator, for inspection.
@@ -391,6 +404,7 @@ impl Executor {
             feasibility: Feasibility::all(&self.object),
             settled: None,
             estimator: None,
+            model_check: ModelCheck::default(),
         };
         Ok(run)
     }
@@ -494,6 +508,7 @@ impl Executor {
             id,
             Pose::new(round.start[0], round.start[1], round.start[2]),
             run.measured,
+            round.push_distance,
         );
         run.rounds.push(round);
         self.conclude(run);
@@ -509,6 +524,7 @@ impl Executor {
     /// cell to release).
     pub fn finish_into<P: Plant>(&self, run: EpisodeRun<P>) -> (Episode, P) {
         let end = run.end.unwrap_or(EpisodeEnd::DecisionLimit);
+        let model = run.model();
         let rounds = run.rounds;
         let switches = rounds.windows(2).filter(|w| w[0].point != w[1].point).count();
         let mut times = run.solve_times;
@@ -537,6 +553,19 @@ impl Executor {
             rounds,
             trajectory: run.trajectory,
             abort_reason: run.abort_reason,
+            estimate: run.estimator.as_ref().map(|e| ModelEstimate {
+                used: model,
+                check_pushes: run.model_check.pushes(),
+                h: e.h(),
+                mu_c: e.mu_c(),
+                h_std: e.h_std(),
+                mu_c_std: e.mu_std(),
+                nominal_h: e.nominal_h(),
+                nominal_mu_c: e.nominal_mu_c(),
+                samples: e.samples(),
+                slides: e.slides(),
+                rejected: e.rejected(),
+            }),
         };
         (episode, run.plant)
     }
@@ -637,6 +666,7 @@ impl Executor {
         run.pusher_travel += relocation_distance;
         run.sim_time += relocation_distance / self.config.pusher_speed;
         run.record(index);
+        let model = run.model();
         let (steps, end, push_distance, mcr) = self.push_from(run, goal, id, index)?;
         let finish = if end == RoundEnd::Aborted {
             run.measured
@@ -657,6 +687,7 @@ impl Executor {
             push_distance,
             start: start.as_array(),
             finish: finish.as_array(),
+            model,
             mcr,
             relocation_path,
         })
@@ -815,7 +846,7 @@ impl Executor {
             };
             run.measured = measured;
             if let Some(est) = run.estimator.as_mut() {
-                est.observe(&PushObservation {
+                let obs = PushObservation {
                     contact_body: c,
                     normal_body: pp.normal,
                     pose_before,
@@ -823,7 +854,12 @@ impl Executor {
                     pusher_before,
                     pusher_after: run.plant.pusher(),
                     com_body: self.object.com(),
-                });
+                };
+                // Predicted by every candidate before the estimator learns from it.
+                let nominal = [est.nominal_h(), est.nominal_mu_c()];
+                run.model_check
+                    .observe(&obs, nominal, [est.h(), est.mu_c()], self.length);
+                est.observe(&obs);
             }
             if run.plant.out_of_workspace() {
                 return Ok((step + 1, RoundEnd::OutOfWorkspace, pushed, Some(mcr)));

@@ -3,6 +3,7 @@
 
 use crate::geometry::Pose;
 use crate::mcr::Mcr;
+use crate::selector::ModelParams;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
@@ -88,6 +89,10 @@ pub struct Round {
     /// Measured pose of {B} at the round's start and end.
     pub start: [f64; 3],
     pub finish: [f64; 3],
+    /// The estimated model the round's MPC used, when it used one
+    /// (`ExecConfig::adapt`, once trusted); absent: the nominal model.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model: Option<ModelParams>,
     /// The round's MCR (SP-MPC only), for drawing: centre and `S`.
     #[serde(skip)]
     pub mcr: Option<Mcr>,
@@ -109,6 +114,7 @@ impl Round {
             push_distance: 0.0,
             start: m,
             finish: m,
+            model: None,
             mcr: None,
             relocation_path,
         }
@@ -150,6 +156,32 @@ pub struct Episode {
     /// Why the plant aborted the episode, when it did.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub abort_reason: Option<String>,
+    /// The on-line estimate of h and μ_c at the end (`ExecConfig::adapt`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimate: Option<ModelEstimate>,
+}
+
+/// What the episode's estimator concluded, beside the nominal values.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ModelEstimate {
+    /// The estimates (m, –).
+    pub h: f64,
+    pub mu_c: f64,
+    /// Their posterior standard deviations.
+    pub h_std: f64,
+    pub mu_c_std: f64,
+    /// The nominal values they started from.
+    pub nominal_h: f64,
+    pub nominal_mu_c: f64,
+    /// The model the next round would have pushed with (`None`: the
+    /// nominal one), chosen by [`crate::model_check`] on
+    /// `check_pushes` predicted pushes.
+    pub used: Option<ModelParams>,
+    pub check_pushes: usize,
+    /// Accepted observations, those in which the contact slid, and rejected ones.
+    pub samples: usize,
+    pub slides: usize,
+    pub rejected: usize,
 }
 
 /// Median and maximum of the MPC solve times.
