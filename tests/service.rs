@@ -7,6 +7,9 @@
 //!   model version over REST.
 //! - `killed_worker_loses_at_most_an_epoch`: a worker killed after its first
 //!   checkpoint; a second worker resumes from it and the task succeeds once.
+//! - `killed_worker_mid_evaluation_leaves_exactly_n_episodes`: a worker
+//!   killed after a few episodes of an evaluation; a second worker runs it
+//!   again and the task has exactly its N episodes, one per index.
 //! - `cancel_reaches_a_running_worker`.
 //! - `worker_token_alone_runs_custom_object_tasks_and_episodes_keep_trajectories`:
 //!   a stand-alone worker holding only the worker token trains and evaluates
@@ -127,25 +130,63 @@ impl RunningWorker {
         let _ = self.stop.send(());
         step("worker shutdown", 20, self.handle).await.unwrap().unwrap();
     }
+
+    /// Kills it as kill -9 would: its future is dropped wherever it is,
+    /// nothing is completed, its lease lapses.
+    async fn kill(self) {
+        self.handle.abort();
+        let _ = self.handle.await;
+    }
 }
 
-/// A small, quick training run: 1–2 episodes per epoch, a small network.
+/// Watches a task from the start until `count` of its events satisfy
+/// `pred` (`what` names them in the panic when it ends first).
+async fn until_events(
+    c: &Client,
+    id: &str,
+    secs: u64,
+    what: &str,
+    count: usize,
+    pred: impl Fn(&pb::TaskEvent) -> bool,
+) {
+    step(what, secs, async {
+        let mut s = c.watch_task(id, 0);
+        let mut seen = 0;
+        while let Some(e) = s.next().await {
+            if pred(&e.unwrap()) {
+                seen += 1;
+                if seen == count {
+                    return;
+                }
+            }
+        }
+        panic!("the task ended before {what}");
+    })
+    .await;
+}
+
+/// A small, quick training run: 1–2 episodes per epoch, a small network;
+/// the configuration typed (TrainSpec.config), as a client would give it.
 fn train_spec(object: &str, epochs: u32, episodes_per_epoch: u32) -> pb::TrainSpec {
     pb::TrainSpec {
         object: object.into(),
         method: pb::Method::SpMpc as i32,
         seed: 3,
         epochs,
-        config_json: json!({
-            "episodes_per_epoch": episodes_per_epoch,
-            "optimizer": {"kind": "adam", "learning_rate": 1e-3},
-            "net": {"hidden": [16, 16]},
-            "warmup": 8,
-            "batch_size": 8,
-            "updates_per_step": 1,
-            "eval_episodes": 2,
-        })
-        .to_string(),
+        config: Some(pb::TrainConfig {
+            episodes_per_epoch: Some(episodes_per_epoch),
+            optimizer: Some(pb::OptimizerConfig {
+                kind: pb::Optimizer::Adam as i32,
+                learning_rate: Some(1e-3),
+                ..Default::default()
+            }),
+            net: Some(pb::NetConfig { hidden: vec![16, 16] }),
+            warmup: Some(8),
+            batch_size: Some(8),
+            updates_per_step: Some(1),
+            eval_episodes: Some(2),
+            ..Default::default()
+        }),
         ..Default::default()
     }
 }
@@ -354,19 +395,17 @@ async fn killed_worker_loses_at_most_an_epoch() {
     let task = step("submit", 10, c.submit_train(train_spec("T", 3, 1))).await.unwrap();
     // Short leases, so the killed worker's lapses quickly.
     let first = spawn_worker(svc.worker("w-doomed", 2));
-    step("first checkpoint", 40, async {
-        let mut s = c.watch_task(&task.id, 0);
-        while let Some(e) = s.next().await {
-            if matches!(e.unwrap().event, Some(Event::Epoch(ref m)) if m.epoch == 1) {
-                return;
-            }
-        }
-        panic!("the task ended before its first epoch");
-    })
+    until_events(
+        &c,
+        &task.id,
+        40,
+        "its first epoch",
+        1,
+        |e| matches!(e.event, Some(Event::Epoch(ref m)) if m.epoch == 1),
+    )
     .await;
-    // Kill it: its future is dropped mid-training, nothing is completed.
-    first.handle.abort();
-    let _ = first.handle.await;
+    // Kill it mid-training.
+    first.kill().await;
     let second = spawn_worker(svc.worker("w-rescue", 10));
     let events = collect(&c, &task.id, 50).await;
     let kinds: Vec<String> = events.iter().map(describe).collect();
@@ -409,6 +448,74 @@ async fn killed_worker_loses_at_most_an_epoch() {
     svc.stop().await;
 }
 
+/// Issue 11, finding 2: a worker killed mid-evaluation after a few
+/// episodes, a second worker running the task again: exactly N episodes,
+/// one per index, all from the second attempt; the first attempt's events
+/// stay in the log labelled attempt 1.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn killed_worker_mid_evaluation_leaves_exactly_n_episodes() {
+    const N: u32 = 12;
+    let svc = Service::start("kill-eval").await;
+    let c = svc.client().await;
+    let task = step(
+        "submit",
+        10,
+        c.submit_evaluate(pb::EvaluateSpec {
+            object: "T".into(),
+            selector: "greedy".into(),
+            episodes: N,
+            seed: 11,
+            ..Default::default()
+        }),
+    )
+    .await
+    .unwrap();
+    let first = spawn_worker(svc.worker("w-doomed-eval", 2));
+    until_events(&c, &task.id, 60, "its third episode", 3, |e| {
+        matches!(e.event, Some(Event::Episode(_)))
+    })
+    .await;
+    // Kill it mid-evaluation.
+    first.kill().await;
+    let second = spawn_worker(svc.worker("w-rescue-eval", 10));
+    let events = collect(&c, &task.id, 120).await;
+    let done = step("get", 10, c.get_task(&task.id)).await.unwrap();
+    assert_eq!(done.state(), pb::TaskState::Succeeded, "{}", done.error);
+    assert_eq!((done.attempts, done.worker_id.as_str()), (2, "w-rescue-eval"));
+    let episodes = step("episodes", 10, c.all_episodes(&task.id)).await.unwrap();
+    let mut indices: Vec<u32> = episodes.iter().map(|e| e.index.expect("an index")).collect();
+    indices.sort();
+    assert_eq!(indices, (0..N).collect::<Vec<_>>(), "one episode per index");
+    assert!(
+        episodes.iter().all(|e| e.attempt == 2),
+        "every episode from the second attempt"
+    );
+    let result: Value = serde_json::from_str(&done.result_json).unwrap();
+    assert_eq!(result["episodes"], N, "{result}");
+    // The log keeps the first attempt's episode events, labelled; the
+    // second attempt's are one per index, naming the stored episodes.
+    let by_attempt = |attempt: u32| -> Vec<(u32, String)> {
+        events
+            .iter()
+            .filter(|e| e.attempt == attempt)
+            .filter_map(|e| match &e.event {
+                Some(Event::Episode(r)) => Some((r.index.expect("an index"), r.episode_id.clone())),
+                _ => None,
+            })
+            .collect()
+    };
+    let (early, late) = (by_attempt(1), by_attempt(2));
+    assert!(early.len() >= 3, "{early:?}");
+    let mut late_indices: Vec<u32> = late.iter().map(|(i, _)| *i).collect();
+    late_indices.sort();
+    assert_eq!(late_indices, (0..N).collect::<Vec<_>>());
+    let stored: Vec<&str> = episodes.iter().map(|e| e.id.as_str()).collect();
+    assert!(late.iter().all(|(_, id)| stored.contains(&id.as_str())));
+    assert!(early.iter().all(|(_, id)| !stored.contains(&id.as_str())), "replaced");
+    second.stop().await;
+    svc.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cancel_reaches_a_running_worker() {
     let svc = Service::start("cancel").await;
@@ -418,14 +525,8 @@ async fn cancel_reaches_a_running_worker() {
     let task = step("submit", 10, c.submit_train(train_spec("L", 500, 1)))
         .await
         .unwrap();
-    step("running", 40, async {
-        let mut s = c.watch_task(&task.id, 0);
-        while let Some(e) = s.next().await {
-            if matches!(e.unwrap().event, Some(Event::Epoch(_))) {
-                return;
-            }
-        }
-        panic!("the task ended before its first epoch");
+    until_events(&c, &task.id, 40, "its first epoch", 1, |e| {
+        matches!(e.event, Some(Event::Epoch(_)))
     })
     .await;
     let t = step("cancel", 10, c.cancel_task(&task.id)).await.unwrap();
@@ -482,10 +583,19 @@ async fn worker_token_alone_runs_custom_object_tasks_and_episodes_keep_trajector
     let worker = spawn_worker(config);
 
     // A model for it, trained by that worker (1 epoch, no final evaluation).
+    // The legacy JSON form of the configuration.
     let mut spec = train_spec("tile", 1, 1);
-    let mut cfg: Value = serde_json::from_str(&spec.config_json).unwrap();
-    cfg["eval_episodes"] = json!(0);
-    spec.config_json = cfg.to_string();
+    spec.config = None;
+    spec.config_json = json!({
+        "episodes_per_epoch": 1,
+        "optimizer": {"kind": "adam", "learning_rate": 1e-3},
+        "net": {"hidden": [16, 16]},
+        "warmup": 8,
+        "batch_size": 8,
+        "updates_per_step": 1,
+        "eval_episodes": 0,
+    })
+    .to_string();
     let train = step("submit train", 10, c.submit_train(spec)).await.unwrap();
     let trained = step("train", 60, c.wait_for_task(&train.id, Duration::from_secs(60)))
         .await

@@ -40,15 +40,6 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-/// A training task's `config_json`, checked whole by the parser the worker
-/// runs ([`TrainConfig::from_task_json`]: keys, types, every bound), so
-/// what is queued is what trains.
-fn check_train_config(config_json: &str) -> Result<(), ApiError> {
-    TrainConfig::from_task_json(config_json, "train.config_json")
-        .map(|_| ())
-        .map_err(|e| ApiError::from_prefixed(Code::InvalidArgument, "", &e))
-}
-
 /// A spec's goal tolerances, checked ([`crate::tolerance::resolve`]) and
 /// with 0 replaced by the default, so the stored spec says what was used.
 fn tolerances(prefix: &str, position: f64, angle: f64) -> Result<(f64, f64), ApiError> {
@@ -325,7 +316,9 @@ impl Api {
                     ),
                 ));
             }
-            check_train_config(&s.config_json)?;
+            // Checked whole by the parser the worker runs, so what is queued
+            // is what trains; a typed config is stored as its JSON too.
+            s.config_json = crate::train_config::checked_config_json("train", s.config.as_deref(), &s.config_json)?;
             if !s.parent_model.is_empty() {
                 s.parent_model = self
                     .spec_model("train.parent_model", &s.object, &s.parent_model)
@@ -550,8 +543,16 @@ impl Api {
         Ok(())
     }
 
-    pub async fn upload_checkpoint(&self, lease_id: &str, epoch: u32, data: &[u8]) -> Result<(), ApiError> {
-        Ok(self.store.put_checkpoint(lease_id, epoch, data).await?)
+    /// Stores a checkpoint and (given) its epoch's metrics event, in one
+    /// transaction.
+    pub async fn upload_checkpoint(
+        &self,
+        lease_id: &str,
+        epoch: u32,
+        data: &[u8],
+        metrics: Option<&EpochMetrics>,
+    ) -> Result<(), ApiError> {
+        Ok(self.store.put_checkpoint(lease_id, epoch, data, metrics).await?)
     }
 
     pub async fn checkpoint(&self, lease_id: &str) -> Result<Option<Checkpoint>, ApiError> {
@@ -609,6 +610,7 @@ impl Api {
             weights: data.to_vec(),
             expected_sha256: None,
             task_id: Some(task.id.clone()),
+            lease_id: Some(lease_id.to_string()),
         };
         let m = self.store.insert_model_version(&new).await?;
         tracing::info!(task = %task.id, model = %m.id, "model version stored");
@@ -616,11 +618,12 @@ impl Api {
     }
 
     /// Stores an episode (`switchpush episode --json` output) of the lease's
-    /// task ([`crate::episodes::new_episode`] checks it).
+    /// task at its index ([`crate::episodes::new_episode`] checks it; the
+    /// store checks the lease again in the transaction that stores it).
     pub async fn upload_episode(&self, lease_id: &str, up: &UploadEpisode) -> Result<EpisodeRecord, ApiError> {
         let task = self.store.lease_task(lease_id).await?;
-        let new = crate::episodes::new_episode(task, up)?;
-        Ok(self.store.insert_episode(&new).await?)
+        let new = crate::episodes::new_episode(&task, up)?;
+        Ok(self.store.insert_episode(lease_id, &new).await?)
     }
 
     // ----- episodes and workers (client role) -----

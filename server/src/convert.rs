@@ -207,7 +207,89 @@ pub fn train(s: &t::TrainSpec) -> pb::TrainSpec {
         epochs: s.epochs,
         config_json: s.config_json.clone(),
         parent_model: s.parent_model.clone(),
+        config: s.config.as_deref().map(train_config),
     }
+}
+
+/// A typed training configuration in the other of its two forms (the
+/// proto's `pb::TrainConfig`, the REST types' `t::TrainConfig`): the same
+/// fields under the same names in module `$m`; `$pose` maps a pose, `$kind`
+/// an optimizer kind.
+macro_rules! train_config_in_module {
+    ($c:expr, $m:ident, $pose:expr, $kind:expr) => {
+        $m::TrainConfig {
+            net: $c.net.as_ref().map(|n| $m::NetConfig {
+                hidden: n.hidden.clone(),
+            }),
+            optimizer: $c.optimizer.as_ref().map(|o| $m::OptimizerConfig {
+                kind: $kind(o.kind),
+                learning_rate: o.learning_rate,
+                momentum: o.momentum,
+                dampening: o.dampening,
+                weight_decay: o.weight_decay,
+                adam_beta1: o.adam_beta1,
+                adam_beta2: o.adam_beta2,
+                adam_epsilon: o.adam_epsilon,
+            }),
+            gamma: $c.gamma,
+            alpha: $c.alpha,
+            epsilon_start: $c.epsilon_start,
+            epsilon_end: $c.epsilon_end,
+            epsilon_decay_epochs: $c.epsilon_decay_epochs,
+            episodes_per_epoch: $c.episodes_per_epoch,
+            replay_capacity: $c.replay_capacity,
+            batch_size: $c.batch_size,
+            warmup: $c.warmup,
+            updates_per_step: $c.updates_per_step,
+            target_update: $c.target_update,
+            double_q: $c.double_q,
+            huber_delta: $c.huber_delta,
+            goal: $c.goal.as_ref().map($pose),
+            start_margin: $c.start_margin,
+            state_scale: $c.state_scale.as_ref().map($pose),
+            targets: $c.targets.as_ref().map(|x| $m::TrainTargets {
+                train_success: x.train_success,
+                eval_success: x.eval_success,
+                stop_success: x.stop_success,
+                screen_episodes: x.screen_episodes,
+                eval_episodes: x.eval_episodes,
+                max_epochs: x.max_epochs,
+                eval_seed_offset: x.eval_seed_offset,
+            }),
+            eval_episodes: $c.eval_episodes,
+            eval_seed: $c.eval_seed,
+        }
+    };
+}
+
+pub fn train_config(c: &t::TrainConfig) -> pb::TrainConfig {
+    let kind = |k: t::Optimizer| {
+        (match k {
+            t::Optimizer::Unspecified => pb::Optimizer::Unspecified,
+            t::Optimizer::Sgd => pb::Optimizer::Sgd,
+            t::Optimizer::Adam => pb::Optimizer::Adam,
+        }) as i32
+    };
+    train_config_in_module!(c, pb, |p: &t::Pose| pose(*p), kind)
+}
+
+/// A typed training configuration from the wire; an unknown optimizer is
+/// an error of `train.config.optimizer.kind`.
+pub fn train_config_in(c: &pb::TrainConfig) -> Result<t::TrainConfig, ApiError> {
+    if let Some(o) = &c.optimizer
+        && pb::Optimizer::try_from(o.kind).is_err()
+    {
+        return Err(ApiError::invalid(
+            "train.config.optimizer.kind",
+            format!("unknown optimizer {}", o.kind),
+        ));
+    }
+    let kind = |k: i32| match pb::Optimizer::try_from(k) {
+        Ok(pb::Optimizer::Sgd) => t::Optimizer::Sgd,
+        Ok(pb::Optimizer::Adam) => t::Optimizer::Adam,
+        _ => t::Optimizer::Unspecified,
+    };
+    Ok(train_config_in_module!(c, t, pose_in, kind))
 }
 
 pub fn train_in(s: &pb::TrainSpec) -> Result<t::TrainSpec, ApiError> {
@@ -219,6 +301,7 @@ pub fn train_in(s: &pb::TrainSpec) -> Result<t::TrainSpec, ApiError> {
         epochs: s.epochs,
         config_json: s.config_json.clone(),
         parent_model: s.parent_model.clone(),
+        config: s.config.as_ref().map(train_config_in).transpose()?.map(Box::new),
     })
 }
 
@@ -333,6 +416,7 @@ pub fn episode(e: &t::EpisodeResult) -> pb::EpisodeResult {
         angle_path: e.angle_path,
         sim_time_s: e.sim_time_s,
         live: e.live,
+        index: e.index,
     }
 }
 
@@ -348,24 +432,30 @@ pub fn event(e: &t::TaskEvent) -> pb::TaskEvent {
         task_id: e.task_id.clone(),
         seq: e.seq,
         unix_ms: e.unix_ms,
+        attempt: e.attempt,
         event: Some(event),
     }
 }
 
-/// A worker's event body (its `task_id`, `seq` and `unix_ms` are assigned by
-/// the server).
+/// A worker's epoch metrics.
+pub fn epoch_in(m: &pb::EpochMetrics) -> t::EpochMetrics {
+    t::EpochMetrics {
+        epoch: m.epoch,
+        success_rate: m.success_rate,
+        epsilon: m.epsilon,
+        loss: m.loss,
+        wall_time_s: m.wall_time_s,
+    }
+}
+
+/// A worker's event body (its `task_id`, `seq`, `unix_ms` and `attempt`
+/// are assigned by the server).
 pub fn event_body_in(i: usize, e: &pb::TaskEvent) -> Result<t::EventBody, ApiError> {
     use pb::task_event::Event;
     let field = format!("events[{i}]");
     Ok(match &e.event {
         Some(Event::State(s)) => t::EventBody::State(state_in(&format!("{field}.state"), *s)?),
-        Some(Event::Epoch(m)) => t::EventBody::Epoch(t::EpochMetrics {
-            epoch: m.epoch,
-            success_rate: m.success_rate,
-            epsilon: m.epsilon,
-            loss: m.loss,
-            wall_time_s: m.wall_time_s,
-        }),
+        Some(Event::Epoch(m)) => t::EventBody::Epoch(epoch_in(m)),
         Some(Event::Episode(r)) => t::EventBody::Episode(t::EpisodeResult {
             episode_id: r.episode_id.clone(),
             success: r.success,
@@ -374,6 +464,8 @@ pub fn event_body_in(i: usize, e: &pb::TaskEvent) -> Result<t::EventBody, ApiErr
             angle_path: r.angle_path,
             sim_time_s: r.sim_time_s,
             live: r.live,
+            // The server's, from the stored episode.
+            index: None,
         }),
         Some(Event::ProgressJson(j)) => t::EventBody::ProgressJson(j.clone()),
         None => {
@@ -456,6 +548,8 @@ pub fn episode_record(e: &t::Episode) -> pb::Episode {
             })
             .collect(),
         created_unix_ms: e.created_unix_ms,
+        attempt: e.attempt,
+        index: e.index,
     }
 }
 

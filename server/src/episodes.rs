@@ -81,6 +81,8 @@ pub fn episode_out(r: &EpisodeRecord) -> Result<Episode, ApiError> {
         },
         trajectory,
         created_unix_ms: r.created_unix_ms,
+        attempt: r.attempt,
+        index: r.index,
     })
 }
 
@@ -117,10 +119,23 @@ fn stored_abort_reason(given: &str, episode: &serde_json::Map<String, serde_json
 }
 
 /// Checks an uploaded episode of `task` (`switchpush episode --json`
-/// output) and makes its record: the trajectory (checked point by point)
-/// and the rounds apart, the rest as metrics, and the abort reason
-/// ([`stored_abort_reason`]).
-pub fn new_episode(task: Task, up: &UploadEpisode) -> Result<NewEpisode, ApiError> {
+/// output) and makes its record: its index (required, except for a
+/// live-episode task: 0 when absent), the trajectory (checked point by
+/// point) and the rounds apart, the rest as metrics, and the abort reason
+/// ([`stored_abort_reason`]). The store checks the index against the
+/// task's episode count.
+pub fn new_episode(task: &Task, up: &UploadEpisode) -> Result<NewEpisode, ApiError> {
+    let index = match up.index {
+        Some(i) => i,
+        None if task.live_episode.is_some() => 0,
+        None => {
+            return Err(ApiError::invalid(
+                "index",
+                "required: the episode's index within its task (0 for the first), so that a re-leased task's \
+                 episodes replace its earlier attempt's instead of adding to them",
+            ));
+        }
+    };
     let value: serde_json::Value = serde_json::from_str(&up.episode_json)
         .map_err(|e| ApiError::invalid("episode_json", format!("not valid JSON: {e}")))?;
     let serde_json::Value::Object(mut map) = value else {
@@ -203,7 +218,7 @@ pub fn new_episode(task: Task, up: &UploadEpisode) -> Result<NewEpisode, ApiErro
     }
     let trajectory_points = points.len() as u32;
     let new = NewEpisode {
-        task_id: task.id,
+        index,
         live: up.live,
         cell_id,
         success,

@@ -186,7 +186,7 @@ impl From<StoreError> for ApiError {
             StoreError::FailedPrecondition { field, message } => {
                 ApiError::new(Code::FailedPrecondition, field, message)
             }
-            e @ StoreError::StaleLease { .. } => ApiError {
+            e @ (StoreError::StaleLease { .. } | StoreError::LapsedLease { .. }) => ApiError {
                 code: Code::FailedPrecondition,
                 field: "lease_id".into(),
                 message: e.to_string(),

@@ -249,7 +249,12 @@ impl WorkerService for Grpc {
         let r = req.get_ref();
         ok(self
             .api
-            .upload_checkpoint(&r.lease_id, r.epoch, &r.data)
+            .upload_checkpoint(
+                &r.lease_id,
+                r.epoch,
+                &r.data,
+                r.metrics.as_ref().map(convert::epoch_in).as_ref(),
+            )
             .await
             .map(|()| pb::UploadCheckpointResponse {}))
     }
@@ -281,6 +286,7 @@ impl WorkerService for Grpc {
             live: r.live,
             cell_id: r.cell_id.clone(),
             abort_reason: r.abort_reason.clone(),
+            index: r.index,
         };
         ok(self
             .api

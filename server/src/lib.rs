@@ -13,6 +13,7 @@
 //! - [`auth`]: tokens and roles.
 //! - [`plan`]: the Plan call over `switchpush_core`.
 //! - [`tolerance`]: the goal tolerances a task may ask for (shared with the CLI).
+//! - [`train_config`]: a training task's typed configuration onto core's.
 //! - [`types`], [`convert`]: the shared data types and their proto mapping.
 //! - [`error`]: request errors (gRPC status / JSON) and start-up errors.
 //!
@@ -36,6 +37,7 @@ pub mod rest;
 pub mod server;
 pub mod store;
 pub mod tolerance;
+pub mod train_config;
 pub mod types;
 
 pub use error::{ApiError, ServerError};

@@ -4,35 +4,141 @@
 //!
 //! Errors are `{"error": {"code": "INVALID_ARGUMENT", "field": "…",
 //! "message": "…"}}` with the HTTP status of the gRPC code.
+//!
+//! Request bodies are parsed strictly ([`JsonBody`]): a body must be a JSON
+//! object, and an unknown field, a wrong type or a bad value is refused
+//! naming the field by its path (`train.epochs`, `pusher_raduis`). Query
+//! parameters given empty (`?page_size=`) are refused, naming them.
+//!
+//! `GET /api/v1/tasks/{id}/events` with `Accept: text/event-stream` is the
+//! REST form of WatchTask: server-sent events replaying the task's events
+//! after `since` (or `Last-Event-ID`), then live ones, ending when the task
+//! ends.
 
 use crate::api::Api;
 use crate::auth::{Auth, rest_guard};
 use crate::error::{ApiError, ErrorBody, ErrorDetail, echo};
 use crate::types::*;
-use axum::extract::rejection::JsonRejection;
-use axum::extract::{Path, Query, State};
-use axum::http::header;
+use axum::extract::{FromRef, FromRequest, Path, Query, Request, State};
+use axum::http::{HeaderMap, header};
+use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
+use serde::de::DeserializeOwned;
 use std::collections::HashMap;
+use tokio::sync::watch;
 use utoipa::OpenApi;
 
 type Res<T> = Result<Json<T>, ApiError>;
 type Params = Query<HashMap<String, String>>;
 
-fn body<T>(b: Result<Json<T>, JsonRejection>) -> Result<T, ApiError> {
-    b.map(|Json(v)| v).map_err(|e| ApiError::invalid("body", e.body_text()))
+/// The router's state: the service layer and the server's shutdown flag
+/// (which ends event streams, so a graceful shutdown does not wait on
+/// them).
+#[derive(Clone)]
+struct RestState {
+    api: Api,
+    shutdown: watch::Receiver<bool>,
+}
+
+impl FromRef<RestState> for Api {
+    fn from_ref(s: &RestState) -> Api {
+        s.api.clone()
+    }
+}
+
+impl FromRef<RestState> for watch::Receiver<bool> {
+    fn from_ref(s: &RestState) -> watch::Receiver<bool> {
+        s.shutdown.clone()
+    }
+}
+
+/// A JSON request body, parsed strictly by [`parse_body`]; rejections are
+/// [`ApiError`]s naming the field.
+pub struct JsonBody<T>(pub T);
+
+impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for JsonBody<T> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, ApiError> {
+        let json = req
+            .headers()
+            .get(header::CONTENT_TYPE)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.split(';').next())
+            .map(|m| {
+                let m = m.trim().to_ascii_lowercase();
+                m == "application/json" || (m.starts_with("application/") && m.ends_with("+json"))
+            })
+            .unwrap_or(false);
+        if !json {
+            return Err(ApiError::invalid(
+                "body",
+                "expected a JSON object with Content-Type: application/json",
+            ));
+        }
+        let bytes = axum::body::Bytes::from_request(req, state)
+            .await
+            .map_err(|e| ApiError::invalid("body", e.body_text()))?;
+        parse_body(&bytes).map(JsonBody)
+    }
+}
+
+/// Parses a request body: a JSON object (anything else is refused saying
+/// so, not with an error about some field), then the type, whose request
+/// types deny unknown fields; an error names the field by its path
+/// (`train.epochs`; `body` when it is the document itself).
+pub fn parse_body<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
+    let got = match bytes.iter().find(|b| !b.is_ascii_whitespace()) {
+        Some(b'{') => None,
+        None => Some("an empty body"),
+        Some(b'[') => Some("an array"),
+        Some(b'"') => Some("a string"),
+        Some(b't' | b'f') => Some("a boolean"),
+        Some(b'n') => Some("null"),
+        Some(b'-' | b'0'..=b'9') => Some("a number"),
+        Some(_) => Some("something that is not JSON"),
+    };
+    if let Some(got) = got {
+        return Err(ApiError::invalid(
+            "body",
+            format!("expected a JSON object ({{\"field\": value, ...}}), got {got}"),
+        ));
+    }
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let path = e.path().to_string();
+        let field = if path.is_empty() || path == "." {
+            "body".to_string()
+        } else {
+            path
+        };
+        ApiError::invalid(field, e.into_inner())
+    })?;
+    de.end()
+        .map_err(|e| ApiError::invalid("body", format!("after the JSON object: {e}")))?;
+    Ok(value)
+}
+
+/// An optional unsigned query parameter: absent is `None`; present it must
+/// be a number (`?page_size=` is refused, naming it).
+fn param_num<N: std::str::FromStr>(q: &HashMap<String, String>, name: &str) -> Result<Option<N>, ApiError> {
+    match q.get(name) {
+        None => Ok(None),
+        Some(v) if v.is_empty() => Err(ApiError::invalid(
+            name,
+            "is empty; give a non-negative integer or leave the parameter out",
+        )),
+        Some(v) => v
+            .parse()
+            .map(Some)
+            .map_err(|_| ApiError::invalid(name, format!("must be a non-negative integer, got {}", echo(v)))),
+    }
 }
 
 fn param_u32(q: &HashMap<String, String>, name: &str) -> Result<u32, ApiError> {
-    match q.get(name) {
-        None => Ok(0),
-        Some(v) if v.is_empty() => Ok(0),
-        Some(v) => v
-            .parse()
-            .map_err(|_| ApiError::invalid(name, format!("must be a non-negative integer, got {}", echo(v)))),
-    }
+    Ok(param_num(q, name)?.unwrap_or(0))
 }
 
 fn param_str<'a>(q: &'a HashMap<String, String>, name: &str) -> &'a str {
@@ -47,10 +153,13 @@ async fn list_objects(State(api): State<Api>) -> Res<ObjectList> {
 }
 
 #[utoipa::path(post, path = "/api/v1/objects", tag = "objects", request_body = RegisterObject,
-    responses((status = 200, description = "The new (or unchanged latest) version", body = ObjectVersion),
+    description = "Registers a custom object as the next version of its name; a spec equal to the latest version \
+                   (after normalisation) returns that version unchanged (same version number and created time) \
+                   instead of creating a new one.",
+    responses((status = 200, description = "The new version, or the unchanged latest one", body = ObjectVersion),
               (status = "default", description = "Error", body = ErrorBody)))]
-async fn register_object(State(api): State<Api>, b: Result<Json<RegisterObject>, JsonRejection>) -> Res<ObjectVersion> {
-    api.register_object(&body(b)?).await.map(Json)
+async fn register_object(State(api): State<Api>, JsonBody(b): JsonBody<RegisterObject>) -> Res<ObjectVersion> {
+    api.register_object(&b).await.map(Json)
 }
 
 #[utoipa::path(get, path = "/api/v1/objects/{name}", tag = "objects",
@@ -66,14 +175,14 @@ async fn get_object(State(api): State<Api>, Path(name): Path<String>, Query(q): 
 #[utoipa::path(post, path = "/api/v1/tasks", tag = "tasks", request_body = SubmitTask,
     responses((status = 200, description = "The queued task (or the earlier one with the same idempotency key)", body = Task),
               (status = "default", description = "Error", body = ErrorBody)))]
-async fn submit_task(State(api): State<Api>, b: Result<Json<SubmitTask>, JsonRejection>) -> Res<Task> {
-    api.submit_task(&body(b)?).await.map(Json)
+async fn submit_task(State(api): State<Api>, JsonBody(b): JsonBody<SubmitTask>) -> Res<Task> {
+    api.submit_task(&b).await.map(Json)
 }
 
 #[utoipa::path(get, path = "/api/v1/tasks", tag = "tasks",
     params(("state" = Option<String>, Query, description = "TASK_STATE_QUEUED, ... (or queued, ...)"),
            ("kind" = Option<String>, Query, description = "TASK_KIND_TRAIN, ... (or train, ...)"),
-           ("page_size" = Option<u32>, Query, description = "1 to 1000; 50 when absent"),
+           ("page_size" = Option<u32>, Query, maximum = 1000, description = "1 to 1000; 50 when absent or 0"),
            ("page_token" = Option<String>, Query, description = "next_page_token of the previous page")),
     responses((status = 200, description = "Tasks, newest first", body = TaskPage),
               (status = "default", description = "Error", body = ErrorBody)))]
@@ -107,24 +216,96 @@ async fn cancel_task(State(api): State<Api>, Path(id): Path<String>) -> Res<Task
     api.cancel_task(&id).await.map(Json)
 }
 
+/// Where a listing or stream of a task's events starts: after the event
+/// `Last-Event-ID` names (an event stream's reconnect), else after `since`
+/// or `after_seq` (the same; give one), else from the first.
+fn events_after(q: &HashMap<String, String>, headers: &HeaderMap) -> Result<u64, ApiError> {
+    if let Some(v) = headers.get("last-event-id") {
+        let v = v.to_str().unwrap_or("");
+        return v.trim().parse().map_err(|_| {
+            ApiError::invalid(
+                "Last-Event-ID",
+                format!("must be the id (seq) of an event, got {}", echo(v)),
+            )
+        });
+    }
+    match (param_num::<u64>(q, "since")?, param_num::<u64>(q, "after_seq")?) {
+        (Some(_), Some(_)) => Err(ApiError::invalid("since", "give since or after_seq, not both")),
+        (Some(s), None) | (None, Some(s)) => Ok(s),
+        (None, None) => Ok(0),
+    }
+}
+
+/// The SSE event name of a task event: `state`, `epoch`, `episode` or
+/// `progress`.
+fn sse_name(e: &EventBody) -> &'static str {
+    match e {
+        EventBody::State(_) => "state",
+        EventBody::Epoch(_) => "epoch",
+        EventBody::Episode(_) => "episode",
+        EventBody::ProgressJson(_) => "progress",
+    }
+}
+
 #[utoipa::path(get, path = "/api/v1/tasks/{id}/events", tag = "tasks",
+    description = "The task's stored events as JSON; with `Accept: text/event-stream`, the REST form of WatchTask: \
+                   server-sent events, each with `id` its seq, `event` its kind (state, epoch, episode, progress) \
+                   and `data` the TaskEvent as JSON, replayed after `since` (or `Last-Event-ID` on a reconnect), \
+                   then live ones; the stream ends after the task's final state (an `error` event carries an \
+                   ErrorBody if it ends otherwise, e.g. at server shutdown).",
     params(("id" = String, Path, description = "Task id"),
-           ("after_seq" = Option<u64>, Query, description = "Only events with a larger seq")),
-    responses((status = 200, description = "The task's stored events in order", body = TaskEventList),
+           ("since" = Option<u64>, Query, description = "Only events with a larger seq"),
+           ("after_seq" = Option<u64>, Query, description = "The same as since (give one)"),
+           ("Last-Event-ID" = Option<u64>, Header, description = "An event stream's reconnect: only events after this one")),
+    responses((status = 200, description = "The task's events in order: stored (JSON) or stored then live (event stream)",
+               content((TaskEventList = "application/json"), (String = "text/event-stream"))),
               (status = "default", description = "Error", body = ErrorBody)))]
-async fn task_events(State(api): State<Api>, Path(id): Path<String>, Query(q): Params) -> Res<TaskEventList> {
-    let after = match q.get("after_seq") {
-        None => 0,
-        Some(v) => v
-            .parse()
-            .map_err(|_| ApiError::invalid("after_seq", format!("must be a non-negative integer, got {}", echo(v))))?,
-    };
-    api.task_events(&id, after).await.map(Json)
+async fn task_events(
+    State(api): State<Api>,
+    State(shutdown): State<watch::Receiver<bool>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    Query(q): Params,
+) -> Result<Response, ApiError> {
+    let after = events_after(&q, &headers)?;
+    let stream = headers
+        .get_all(header::ACCEPT)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .any(|v| v.to_ascii_lowercase().contains("text/event-stream"));
+    if !stream {
+        return api.task_events(&id, after).await.map(|l| Json(l).into_response());
+    }
+    let rx = api.watch_task(&id, after, shutdown).await?;
+    let events = tokio_stream::StreamExt::map(tokio_stream::wrappers::ReceiverStream::new(rx), |e| {
+        Ok::<_, std::convert::Infallible>(match e {
+            Ok(e) => SseEvent::default()
+                .id(e.seq.to_string())
+                .event(sse_name(&e.event))
+                .json_data(&e)
+                .unwrap_or_else(|_| SseEvent::default().event("error").data("the event did not serialise")),
+            Err(err) => {
+                let err = err.capped();
+                let body = ErrorBody {
+                    error: ErrorDetail {
+                        code: err.code_name().to_string(),
+                        field: err.field.clone(),
+                        message: err.message.clone(),
+                    },
+                };
+                SseEvent::default()
+                    .event("error")
+                    .json_data(&body)
+                    .unwrap_or_else(|_| SseEvent::default().event("error").data(err.message))
+            }
+        })
+    });
+    Ok(Sse::new(events).keep_alive(KeepAlive::default()).into_response())
 }
 
 #[utoipa::path(get, path = "/api/v1/tasks/{id}/episodes", tag = "episodes",
     params(("id" = String, Path, description = "Task id"),
-           ("page_size" = Option<u32>, Query, description = "1 to 1000; 50 when absent"),
+           ("page_size" = Option<u32>, Query, maximum = 1000, description = "1 to 1000; 50 when absent or 0"),
            ("page_token" = Option<String>, Query, description = "next_page_token of the previous page")),
     responses((status = 200, description = "The task's episodes, oldest first, without trajectories and rounds", body = EpisodePage),
               (status = "default", description = "Error", body = ErrorBody)))]
@@ -170,7 +351,8 @@ async fn get_model(State(api): State<Api>, Path(id): Path<String>) -> Res<ModelV
 
 #[utoipa::path(get, path = "/api/v1/models/{id}/weights", tag = "models",
     params(("id" = String, Path, description = "Model version id")),
-    responses((status = 200, description = "The model file", content_type = "application/octet-stream", body = Vec<u8>),
+    responses((status = 200, description = "The model file's bytes (its sha256 is the ETag)",
+               content_type = "application/octet-stream", body = ModelFile),
               (status = "default", description = "Error", body = ErrorBody)))]
 async fn model_weights(State(api): State<Api>, Path(id): Path<String>) -> Result<Response, ApiError> {
     let (m, bytes) = api.model_weights(&id, "", "").await?;
@@ -195,29 +377,72 @@ async fn model_weights(State(api): State<Api>, Path(id): Path<String>) -> Result
 async fn set_alias(
     State(api): State<Api>,
     Path(id): Path<String>,
-    b: Result<Json<SetAlias>, JsonRejection>,
+    JsonBody(b): JsonBody<SetAlias>,
 ) -> Res<ModelVersion> {
-    api.set_alias(&id, &body(b)?.alias).await.map(Json)
+    api.set_alias(&id, &b.alias).await.map(Json)
 }
 
 #[utoipa::path(post, path = "/api/v1/plan", tag = "plan", request_body = PlanRequest,
     responses((status = 200, description = "The push point and the MPC's planned inputs", body = PlanResponse),
               (status = "default", description = "Error", body = ErrorBody)))]
-async fn plan(State(api): State<Api>, b: Result<Json<PlanRequest>, JsonRejection>) -> Res<PlanResponse> {
-    api.plan(&body(b)?).await.map(Json)
+async fn plan(State(api): State<Api>, JsonBody(b): JsonBody<PlanRequest>) -> Res<PlanResponse> {
+    api.plan(&b).await.map(Json)
 }
 
-#[utoipa::path(get, path = "/healthz", tag = "health",
-    responses((status = 200, description = "The server is up", body = String)))]
+/// A model file's bytes (`application/octet-stream`): the OpenAPI schema
+/// `{"type": "string", "format": "binary"}`.
+pub struct ModelFile;
+
+impl utoipa::PartialSchema for ModelFile {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{KnownFormat, ObjectBuilder, SchemaFormat, Type};
+        ObjectBuilder::new()
+            .schema_type(Type::String)
+            .format(Some(SchemaFormat::KnownFormat(KnownFormat::Binary)))
+            .description(Some("The model file as `switchpush train` writes it"))
+            .into()
+    }
+}
+
+impl utoipa::ToSchema for ModelFile {}
+
+#[utoipa::path(get, path = "/healthz", tag = "health", security(),
+    responses((status = 200, description = "The server is up (public: no token)", body = String,
+               content_type = "text/plain")))]
 async fn healthz() -> &'static str {
     "ok"
 }
 
+#[utoipa::path(get, path = "/api/v1/openapi.json", tag = "health", security(),
+    responses((status = 200, description = "This OpenAPI document (public: no token)", body = Object,
+               content_type = "application/json")))]
 async fn openapi_json() -> Response {
-    match ApiDoc::openapi().to_json() {
-        Ok(s) => ([(header::CONTENT_TYPE, "application/json")], s).into_response(),
+    match openapi_document() {
+        Ok(doc) => ([(header::CONTENT_TYPE, "application/json")], doc.to_string()).into_response(),
         Err(e) => ApiError::internal(format!("openapi: {e}")).into_response(),
     }
+}
+
+/// The OpenAPI document as served: [`ApiDoc`] with unsigned formats named
+/// `uint8` ... `uint64` (utoipa 5.5 writes `u-int32`, juhaku/utoipa#1527).
+pub fn openapi_document() -> Result<serde_json::Value, serde_json::Error> {
+    fn fix(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(m) => {
+                if let Some(serde_json::Value::String(f)) = m.get_mut("format")
+                    && let Some(bits) = f.strip_prefix("u-int")
+                {
+                    *f = format!("uint{bits}");
+                }
+                m.values_mut().for_each(fix);
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(fix),
+            _ => {}
+        }
+    }
+    let mut doc = serde_json::to_value(ApiDoc::openapi())?;
+    fix(&mut doc);
+    Ok(doc)
 }
 
 async fn not_found() -> ApiError {
@@ -227,14 +452,17 @@ async fn not_found() -> ApiError {
 /// The OpenAPI document of the REST API.
 #[derive(OpenApi)]
 #[openapi(
-    info(title = "switchpush REST API", description = "JSON mirror of the switchpush.v1 gRPC API"),
+    info(title = "switchpush REST API", description = "JSON mirror of the switchpush.v1 gRPC API. Request bodies \
+          are JSON objects whose unknown fields are refused; every error names the field at fault."),
+    servers((url = "/", description = "The server this document was fetched from")),
     paths(list_objects, register_object, get_object, submit_task, list_tasks, get_task, cancel_task, task_events,
-          list_episodes, get_episode, list_workers, list_models, get_model, model_weights, set_alias, plan, healthz),
+          list_episodes, get_episode, list_workers, list_models, get_model, model_weights, set_alias, plan, healthz,
+          openapi_json),
     components(schemas(Vec2, Pose, Method, TaskKind, TaskState, RegisterObject, PushPoint, ObjectVersion, ObjectList,
-                       TrainSpec, EvaluateSpec, LiveEpisodeSpec, SubmitTask, Task, TaskPage, EpochMetrics,
+                       TrainSpec, TrainConfig, NetConfig, Optimizer, OptimizerConfig, TrainTargets, EvaluateSpec, LiveEpisodeSpec, SubmitTask, Task, TaskPage, EpochMetrics,
                        EpisodeResult, EventBody, TaskEvent, TaskEventList, ModelVersion, ModelList, SetAlias,
                        PlanRequest, PlanResponse, TrajectoryPoint, Episode, EpisodePage, WorkerInfo, WorkerList,
-                       ErrorBody, ErrorDetail)),
+                       ErrorBody, ErrorDetail, ModelFile)),
     modifiers(&BearerAuth),
     security(("bearer" = []))
 )]
@@ -254,8 +482,8 @@ impl utoipa::Modify for BearerAuth {
 }
 
 /// The REST router (client-role auth on `/api/v1/*` except the OpenAPI
-/// document).
-pub fn router(api: Api, auth: Auth) -> Router {
+/// document); `shutdown` turning true ends open event streams.
+pub fn router(api: Api, auth: Auth, shutdown: watch::Receiver<bool>) -> Router {
     let guarded = Router::new()
         .route("/api/v1/objects", get(list_objects).post(register_object))
         .route("/api/v1/objects/{name}", get(get_object))
@@ -277,5 +505,5 @@ pub fn router(api: Api, auth: Auth) -> Router {
         .route("/api/v1/openapi.json", get(openapi_json))
         .merge(guarded)
         .fallback(not_found)
-        .with_state(api)
+        .with_state(RestState { api, shutdown })
 }

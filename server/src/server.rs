@@ -193,7 +193,7 @@ pub async fn serve(
         );
 
     // REST.
-    let router = crate::rest::router(api, auth);
+    let router = crate::rest::router(api, auth, stop_rx.clone());
     let http_server = axum::serve(http, router).with_graceful_shutdown(stopped(stop_rx.clone()));
 
     tracing::info!(grpc = %grpc_addr, http = %http_addr, db = %config.db_path.display(), "switchpush server listening");

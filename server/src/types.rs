@@ -6,12 +6,22 @@
 //! JSON: enums by their proto value names (`"TASK_STATE_QUEUED"`), a oneof
 //! as the one field that is set (`{"train": {...}}`), 64-bit integers as JSON
 //! numbers. [`crate::convert`] maps them to and from the prost types.
+//!
+//! Request types deny unknown fields (`"pusher_raduis"` is an error naming
+//! it, not ignored), and their OpenAPI schemas declare what the server
+//! enforces: `required` fields, bounds (`minimum` / `maximum`), string
+//! lengths and the name pattern ([`NAME_PATTERN`]).
 
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+/// The names of objects, aliases and cells: 1 to 64 letters, digits, '-',
+/// '_' or '.' ([`crate::store::valid_name`]).
+pub const NAME_PATTERN: &str = "^[A-Za-z0-9._-]{1,64}$";
+
 /// A point or vector in the plane.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Vec2 {
     pub x: f64,
     pub y: f64,
@@ -19,6 +29,7 @@ pub struct Vec2 {
 
 /// A planar pose (x, y, theta) of {B} in {W}.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Pose {
     pub x: f64,
     pub y: f64,
@@ -165,16 +176,35 @@ impl TaskState {
     }
 }
 
-/// `RegisterObjectRequest`.
+/// `RegisterObjectRequest`. Registering a spec equal to the object's
+/// latest version returns that version (no new one); anything else is the
+/// next version.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct RegisterObject {
+    /// 1 to 64 letters, digits, '-', '_' or '.'; not a built-in's name.
+    #[schema(required = true, min_length = 1, max_length = 64, pattern = "^[A-Za-z0-9._-]{1,64}$")]
     pub name: String,
+    /// Footprint vertices in {B} (m) in order, either orientation: a simple
+    /// polygon of 3 to 1024 vertices.
+    #[schema(required = true, min_items = 3, max_items = 1024)]
     pub polygon: Vec<Vec2>,
+    /// Centre of mass in {B} (m), inside the footprint; the area centroid
+    /// when absent.
     pub com: Option<Vec2>,
+    /// Limit-surface h override (m), positive; derived from the footprint
+    /// when absent.
+    #[schema(exclusive_minimum = 0.0)]
     pub h: Option<f64>,
+    /// Pusher radius (m), above 0 and at most 0.1; 0.012 when absent.
+    #[schema(exclusive_minimum = 0.0, maximum = 0.1)]
     pub pusher_radius: Option<f64>,
+    /// Push points on the boundary (m), at most 64, numbered 1, 2, ... in
+    /// this order; when empty, `generate_push_points` are generated.
+    #[schema(max_items = 64)]
     pub push_points: Vec<Vec2>,
+    /// Push points to generate evenly along the contour, 0 to 64 (0: 6).
+    #[schema(maximum = 64)]
     pub generate_push_points: u32,
 }
 
@@ -210,55 +240,242 @@ pub struct ObjectList {
 
 /// `TrainSpec`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct TrainSpec {
+    /// A registered object's name.
+    #[schema(required = true, min_length = 1, max_length = 64, pattern = "^[A-Za-z0-9._-]{1,64}$")]
     pub object: String,
+    /// 0 (or absent) for the object's latest version.
     pub object_version: u32,
     pub method: Method,
     pub seed: u64,
     /// 0: train until the targets are met (with a cap); at most 10000.
+    #[schema(maximum = 10000)]
     pub epochs: u32,
-    /// Training configuration overrides as a JSON object (empty: the
-    /// defaults), at most 64 KiB: `TrainConfig`'s keys plus `eval_episodes`
-    /// (0 to 10000) and `eval_seed`, checked whole at submit (unknown keys
-    /// and out-of-range values are refused, naming
-    /// `train.config_json.<key>`).
+    /// Legacy: the training configuration as a JSON object (empty: the
+    /// defaults), at most 64 KiB, with [`TrainConfig`]'s keys (optimizer
+    /// `kind` `"sgd"` or `"adam"`, `goal` and `state_scale` as `[x, y,
+    /// theta]`), checked whole at submit (unknown keys and out-of-range
+    /// values are refused, naming `train.config_json.<key>`). Give `config`
+    /// or this, not both. In a task, this is always the configuration that
+    /// runs: the one submitted, or `config` written as JSON.
+    #[schema(max_length = 65536)]
     pub config_json: String,
+    /// A model version id or an alias of the object to continue from.
     pub parent_model: String,
+    /// The training configuration, typed (absent: every default); checked
+    /// by the same rules as `config_json`, errors naming
+    /// `train.config.<field>`.
+    pub config: Option<Box<TrainConfig>>,
+}
+
+/// `TrainConfig`: the DQN push-point selector's training hyperparameters
+/// (switchpush-core's `TrainConfig`). Every field is optional: an absent
+/// one takes the default given (the paper's where it gives one). Units SI,
+/// angles in radians. Every count is bounded; a value out of bounds is
+/// refused naming `train.config.<field>`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// The Q-network (absent: two hidden layers of 10, Table 2).
+    pub net: Option<NetConfig>,
+    /// The online network's optimizer (absent: SGD as in Sec. 4.3).
+    pub optimizer: Option<OptimizerConfig>,
+    /// Discount factor γ, in [0, 1]; default 0.9 (Table 3).
+    #[schema(minimum = 0.0, maximum = 1.0)]
+    pub gamma: Option<f64>,
+    /// Potential-shaping coefficient α of eq. 12, in [0, 1]; default 0.9.
+    #[schema(minimum = 0.0, maximum = 1.0)]
+    pub alpha: Option<f64>,
+    /// ε-greedy exploration starts at this, in [0, 1]; default 0.5.
+    #[schema(minimum = 0.0, maximum = 1.0)]
+    pub epsilon_start: Option<f64>,
+    /// ... and falls linearly to this, in [0, 1]; default 0.1 ...
+    #[schema(minimum = 0.0, maximum = 1.0)]
+    pub epsilon_end: Option<f64>,
+    /// ... over this many epochs, 0 to 10000; default 30 (0: at
+    /// `epsilon_end` from the start).
+    #[schema(maximum = 10000)]
+    pub epsilon_decay_epochs: Option<u32>,
+    /// Training episodes per epoch, 1 to 1000; default 10.
+    #[schema(minimum = 1, maximum = 1000)]
+    pub episodes_per_epoch: Option<u32>,
+    /// Replay buffer capacity (transitions), 1 to 200000; default 20000.
+    #[schema(minimum = 1, maximum = 200000)]
+    pub replay_capacity: Option<u32>,
+    /// Transitions per gradient update, 1 to 4096; default 32.
+    #[schema(minimum = 1, maximum = 4096)]
+    pub batch_size: Option<u32>,
+    /// Transitions in the buffer before the first update, 0 to
+    /// `replay_capacity`; default 64.
+    #[schema(maximum = 200000)]
+    pub warmup: Option<u32>,
+    /// Gradient updates after each decision, 0 to 100; default 4.
+    #[schema(maximum = 100)]
+    pub updates_per_step: Option<u32>,
+    /// Gradient updates between copies of the online net to the target,
+    /// 1 to 1000000; default 100.
+    #[schema(minimum = 1, maximum = 1000000)]
+    pub target_update: Option<u32>,
+    /// Double-DQN targets; default true.
+    pub double_q: Option<bool>,
+    /// Huber loss δ, positive; default 1 (eq. 14).
+    #[schema(exclusive_minimum = 0.0)]
+    pub huber_delta: Option<f64>,
+    /// Every training episode's goal pose: finite, (x, y) (m) inside the
+    /// 0.5 × 0.5 m workspace (|x|, |y| ≤ 0.25), θ (rad) in [−π, π];
+    /// default the origin.
+    pub goal: Option<Pose>,
+    /// How far inside the workspace training starts keep (m), at least 0
+    /// and less than 0.25; default 0.
+    #[schema(minimum = 0.0, exclusive_maximum = 0.25)]
+    pub start_margin: Option<f64>,
+    /// The network's input scale for (Δx, Δy, Δθ) (m, m, rad), each finite
+    /// and positive; absent: half the workspace's extents (0.25 m) and π.
+    pub state_scale: Option<Pose>,
+    /// When a task with `epochs` 0 stops training.
+    pub targets: Option<TrainTargets>,
+    /// Episodes of the task's final evaluation, 0 to 10000 (0: none);
+    /// absent: the worker's default (120 for `switchpush serve`).
+    #[schema(maximum = 10000)]
+    pub eval_episodes: Option<u32>,
+    /// Seed of the final evaluation's starts; default 7.
+    pub eval_seed: Option<u64>,
+}
+
+/// `NetConfig`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(default, deny_unknown_fields)]
+pub struct NetConfig {
+    /// Hidden layer widths, input to output: at most 8 layers, each 1 to
+    /// 256 wide (empty: no hidden layer; [10, 10] when `net` is absent).
+    #[schema(max_items = 8)]
+    pub hidden: Vec<u32>,
+}
+
+/// `Optimizer`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+pub enum Optimizer {
+    /// SGD, the default.
+    #[default]
+    #[serde(rename = "OPTIMIZER_UNSPECIFIED")]
+    Unspecified,
+    /// SGD with momentum (the paper's).
+    #[serde(rename = "OPTIMIZER_SGD", alias = "sgd")]
+    Sgd,
+    #[serde(rename = "OPTIMIZER_ADAM", alias = "adam")]
+    Adam,
+}
+
+/// `OptimizerConfig`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(default, deny_unknown_fields)]
+pub struct OptimizerConfig {
+    pub kind: Optimizer,
+    /// Learning rate, in (0, 10]; default 1e-4.
+    #[schema(exclusive_minimum = 0.0, maximum = 10.0)]
+    pub learning_rate: Option<f64>,
+    /// SGD momentum, in [0, 1]; default 0.9.
+    #[schema(minimum = 0.0, maximum = 1.0)]
+    pub momentum: Option<f64>,
+    /// SGD dampening, in [0, 1]; default 0 (PyTorch's).
+    #[schema(minimum = 0.0, maximum = 1.0)]
+    pub dampening: Option<f64>,
+    /// L2 weight decay added to the gradient, at least 0; default 1e-5.
+    #[schema(minimum = 0.0)]
+    pub weight_decay: Option<f64>,
+    /// Adam β1, in [0, 1); default 0.9.
+    #[schema(minimum = 0.0, exclusive_maximum = 1.0)]
+    pub adam_beta1: Option<f64>,
+    /// Adam β2, in [0, 1); default 0.999.
+    #[schema(minimum = 0.0, exclusive_maximum = 1.0)]
+    pub adam_beta2: Option<f64>,
+    /// Adam ε, positive; default 1e-8 (PyTorch's).
+    #[schema(exclusive_minimum = 0.0)]
+    pub adam_epsilon: Option<f64>,
+}
+
+/// `TrainTargets`: when training to the targets (`epochs` 0) stops.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainTargets {
+    /// Training success per epoch to reach first, in [0, 1]; default 0.75.
+    #[schema(minimum = 0.0, maximum = 1.0)]
+    pub train_success: Option<f64>,
+    /// Greedy success of the screening evaluation, in [0, 1]; default 0.95.
+    #[schema(minimum = 0.0, maximum = 1.0)]
+    pub eval_success: Option<f64>,
+    /// Greedy success of the full evaluation, in [0, 1]; default 0.975.
+    #[schema(minimum = 0.0, maximum = 1.0)]
+    pub stop_success: Option<f64>,
+    /// Screening episodes, 0 to 10000; default 30.
+    #[schema(maximum = 10000)]
+    pub screen_episodes: Option<u32>,
+    /// Full-evaluation episodes, 1 to 10000; default 120.
+    #[schema(minimum = 1, maximum = 10000)]
+    pub eval_episodes: Option<u32>,
+    /// Hard cap on epochs, 1 to 10000; default 200.
+    #[schema(minimum = 1, maximum = 10000)]
+    pub max_epochs: Option<u32>,
+    /// Offset of the held-out starts' seeds from the task's seed; default
+    /// 1000000.
+    pub eval_seed_offset: Option<u64>,
 }
 
 /// `EvaluateSpec`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct EvaluateSpec {
+    /// A registered object's name.
+    #[schema(required = true, min_length = 1, max_length = 64, pattern = "^[A-Za-z0-9._-]{1,64}$")]
     pub object: String,
+    /// 0 (or absent) for the object's latest version.
     pub object_version: u32,
+    /// A model version id or an alias of the object; empty to evaluate a
+    /// baseline selector instead.
     pub model: String,
+    /// `greedy` or `random` (empty: greedy) when `model` is empty; empty
+    /// with a model.
+    #[schema(pattern = "^(greedy|random)?$")]
     pub selector: String,
     pub method: Method,
     /// 0 (or absent) for 120, the paper's; at most 10000.
+    #[schema(maximum = 10000)]
     pub episodes: u32,
     pub seed: u64,
     /// Position tolerance of the success test (m), 0.002 to 0.1; 0 (or
     /// absent) for the paper's 0.015. Stored as used.
+    #[schema(minimum = 0.0, maximum = 0.1)]
     pub goal_position_tolerance: f64,
     /// Angle tolerance of the success test (rad), 0.0087266 (0.5°) to 0.5;
     /// 0 (or absent) for the paper's 0.0436. Stored as used.
+    #[schema(minimum = 0.0, maximum = 0.5)]
     pub goal_angle_tolerance: f64,
 }
 
 /// `LiveEpisodeSpec`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct LiveEpisodeSpec {
+    /// The cell that runs the episode.
+    #[schema(required = true, min_length = 1, max_length = 64, pattern = "^[A-Za-z0-9._-]{1,64}$")]
     pub cell_id: String,
+    /// A registered object's name.
+    #[schema(required = true, min_length = 1, max_length = 64, pattern = "^[A-Za-z0-9._-]{1,64}$")]
     pub object: String,
+    /// 0 (or absent) for the object's latest version.
     pub object_version: u32,
+    /// The goal pose of {B} in {W} (finite).
+    #[schema(required = true)]
     pub goal: Option<Pose>,
+    /// A model version id or an alias of the object; empty for the greedy
+    /// selector.
     pub model: String,
     /// Position tolerance of the success test (m), as `EvaluateSpec`'s.
+    #[schema(minimum = 0.0, maximum = 0.1)]
     pub goal_position_tolerance: f64,
     /// Angle tolerance of the success test (rad), as `EvaluateSpec`'s.
+    #[schema(minimum = 0.0, maximum = 0.5)]
     pub goal_angle_tolerance: f64,
 }
 
@@ -292,11 +509,15 @@ impl TaskSpec {
 
 /// `SubmitTaskRequest`: exactly one of `train`, `evaluate`, `live_episode`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
+#[schema(min_properties = 1)]
 pub struct SubmitTask {
     pub train: Option<TrainSpec>,
     pub evaluate: Option<EvaluateSpec>,
     pub live_episode: Option<LiveEpisodeSpec>,
+    /// Optional, at most 128 bytes: a second submission with the same key
+    /// (and spec) returns the first task.
+    #[schema(max_length = 128)]
     pub idempotency_key: String,
 }
 
@@ -382,6 +603,10 @@ pub struct EpisodeResult {
     pub angle_path: f64,
     pub sim_time_s: f64,
     pub live: bool,
+    /// The episode's index within its task (set by the server from the
+    /// stored episode).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub index: Option<u32>,
 }
 
 /// The `event` oneof of a task event: JSON `{"state": "TASK_STATE_RUNNING"}`,
@@ -401,6 +626,9 @@ pub struct TaskEvent {
     pub task_id: String,
     pub seq: u64,
     pub unix_ms: i64,
+    /// The task's attempt when the event was appended (0 before its first
+    /// lease).
+    pub attempt: u32,
     #[serde(flatten)]
     pub event: EventBody,
 }
@@ -437,20 +665,33 @@ pub struct ModelList {
 
 /// `SetAliasRequest` body (REST: the id is in the path).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SetAlias {
+    /// 1 to 64 letters, digits, '-', '_' or '.', e.g. `production`.
+    #[schema(required = true, min_length = 1, max_length = 64, pattern = "^[A-Za-z0-9._-]{1,64}$")]
     pub alias: String,
 }
 
 /// `PlanRequest`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct PlanRequest {
+    /// A registered object's name.
+    #[schema(required = true, min_length = 1, max_length = 64, pattern = "^[A-Za-z0-9._-]{1,64}$")]
     pub object: String,
+    /// 0 (or absent) for the object's latest version.
     pub object_version: u32,
+    /// The object's pose now.
+    #[schema(required = true)]
     pub pose: Option<Pose>,
+    /// The goal pose.
+    #[schema(required = true)]
     pub goal: Option<Pose>,
+    /// A model version id or alias choosing the push point; empty for the
+    /// greedy selector.
     pub model: String,
+    /// A push point id (1 to 64) to plan with; 0 to let the selector choose.
+    #[schema(maximum = 64)]
     pub push_point: u32,
 }
 
@@ -505,6 +746,9 @@ pub struct NewModelVersion {
     /// When given, checked against the sha256 the store computes.
     pub expected_sha256: Option<String>,
     pub task_id: Option<String>,
+    /// The lease of the training task that uploads it: checked in the
+    /// transaction that stores the version (and `task_id` taken from it).
+    pub lease_id: Option<String>,
 }
 
 /// `UploadEpisodeRequest` without its lease.
@@ -514,6 +758,9 @@ pub struct UploadEpisode {
     pub live: bool,
     pub cell_id: String,
     pub abort_reason: String,
+    /// The episode's index within its task (absent: 0 for a live-episode
+    /// task, else refused).
+    pub index: Option<u32>,
 }
 
 /// `ListEpisodesRequest` (REST: the task id is in the path, the rest in
@@ -526,10 +773,11 @@ pub struct ListEpisodes {
     pub page_token: String,
 }
 
-/// An episode to store.
+/// An episode to store (for the task of the lease it is stored with).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct NewEpisode {
-    pub task_id: String,
+    /// Its index within the task, 0-based.
+    pub index: u32,
     pub live: bool,
     /// The cell of a live episode (empty for a simulated one).
     pub cell_id: String,
@@ -559,6 +807,12 @@ pub struct EpisodeRecord {
     pub trajectory_json: String,
     pub trajectory_points: u32,
     pub created_unix_ms: i64,
+    /// The task's attempt that stored it (0: stored before attempts were
+    /// recorded).
+    pub attempt: u32,
+    /// Its index within the task (none: stored before indices were
+    /// recorded).
+    pub index: Option<u32>,
 }
 
 /// `TrajectoryPoint`.
@@ -595,6 +849,14 @@ pub struct Episode {
     /// The trajectory (empty in a listing).
     pub trajectory: Vec<TrajectoryPoint>,
     pub created_unix_ms: i64,
+    /// The task's attempt (`Task.attempts` at the uploading lease) that
+    /// produced the episode; 0 for one stored before attempts were recorded.
+    pub attempt: u32,
+    /// The episode's index within its task, 0-based; a task has at most one
+    /// episode per index. Absent only for an episode stored before indices
+    /// were recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub index: Option<u32>,
 }
 
 /// `ListEpisodesResponse`.

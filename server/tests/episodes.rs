@@ -54,6 +54,15 @@ fn evaluate(object: &str) -> pb::SubmitTaskRequest {
     }))
 }
 
+fn live_on(cell: &str) -> pb::SubmitTaskRequest {
+    submit(pb::submit_task_request::Spec::LiveEpisode(pb::LiveEpisodeSpec {
+        cell_id: cell.into(),
+        object: "T".into(),
+        goal: Some(pb::Pose::default()),
+        ..Default::default()
+    }))
+}
+
 async fn lease(c: &mut Clients, worker: &str, kind: pb::TaskKind) -> pb::LeaseTaskResponse {
     let l = step(
         "lease",
@@ -89,9 +98,12 @@ fn episode_json(success: bool, n: usize, seed: u64) -> Value {
     })
 }
 
+/// Uploads an episode at `index` (none: a live task's one).
+#[allow(clippy::too_many_arguments)]
 async fn upload(
     c: &mut Clients,
     lease_id: &str,
+    index: Option<u32>,
     episode: &Value,
     live: bool,
     cell_id: &str,
@@ -105,6 +117,7 @@ async fn upload(
             live,
             cell_id: cell_id.into(),
             abort_reason: abort_reason.into(),
+            index,
         }),
     )
     .await
@@ -259,7 +272,9 @@ async fn episodes_are_checked_paged_and_read_back_with_their_trajectories() {
     // Refused uploads name the field.
     let mut bad = episode_json(true, 4, 1);
     bad["trajectory"][1]["pose"] = json!([0.1, 0.2]);
-    let e = upload(&mut c, &l.lease_id, &bad, false, "", "").await.unwrap_err();
+    let e = upload(&mut c, &l.lease_id, Some(0), &bad, false, "", "")
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     assert!(
         e.message().starts_with("episode_json.trajectory[1]:"),
@@ -268,16 +283,24 @@ async fn episodes_are_checked_paged_and_read_back_with_their_trajectories() {
     );
     let mut bad = episode_json(true, 4, 1);
     bad["trajectory"] = json!({"t": 1});
-    let e = upload(&mut c, &l.lease_id, &bad, false, "", "").await.unwrap_err();
+    let e = upload(&mut c, &l.lease_id, Some(0), &bad, false, "", "")
+        .await
+        .unwrap_err();
     assert!(e.message().starts_with("episode_json.trajectory:"), "{}", e.message());
-    let e = upload(&mut c, &l.lease_id, &episode_json(true, 4, 1), false, "cell-1", "")
+    for (cell, reason, field) in [("cell-1", "", "cell_id:"), ("", "estop", "abort_reason:")] {
+        let e = upload(
+            &mut c,
+            &l.lease_id,
+            Some(0),
+            &episode_json(true, 4, 1),
+            false,
+            cell,
+            reason,
+        )
         .await
         .unwrap_err();
-    assert!(e.message().starts_with("cell_id:"), "{}", e.message());
-    let e = upload(&mut c, &l.lease_id, &episode_json(true, 4, 1), false, "", "estop")
-        .await
-        .unwrap_err();
-    assert!(e.message().starts_with("abort_reason:"), "{}", e.message());
+        assert!(e.message().starts_with(field), "{}", e.message());
+    }
 
     // Three episodes.
     let uploaded = [
@@ -286,8 +309,12 @@ async fn episodes_are_checked_paged_and_read_back_with_their_trajectories() {
         episode_json(true, 8, 3),
     ];
     let mut ids = Vec::new();
-    for ep in &uploaded {
-        ids.push(upload(&mut c, &l.lease_id, ep, false, "", "").await.unwrap());
+    for (i, ep) in uploaded.iter().enumerate() {
+        ids.push(
+            upload(&mut c, &l.lease_id, Some(i as u32), ep, false, "", "")
+                .await
+                .unwrap(),
+        );
     }
 
     // Pages of two, oldest first, without trajectories.
@@ -317,6 +344,7 @@ async fn episodes_are_checked_paged_and_read_back_with_their_trajectories() {
         assert_eq!(e.trajectory_points as usize, up["trajectory"].as_array().unwrap().len());
         assert!(e.trajectory.is_empty() && e.rounds_json.is_empty());
         assert!(!e.live && e.cell_id.is_empty() && e.abort_reason.is_empty());
+        assert_eq!(e.attempt, 1);
         let m: Value = serde_json::from_str(&e.metrics_json).unwrap();
         assert_eq!(m["seed"], up["seed"]);
         assert!(m.get("trajectory").is_none() && m.get("rounds").is_none(), "{m}");
@@ -420,32 +448,44 @@ async fn episodes_are_checked_paged_and_read_back_with_their_trajectories() {
 async fn live_episode_records_take_the_tasks_cell_and_keep_an_abort_reason() {
     let s = TestServer::start(true).await;
     let mut c = clients(&s).await;
-    let task = step(
-        "submit live",
-        c.tasks.submit_task(submit(pb::submit_task_request::Spec::LiveEpisode(
-            pb::LiveEpisodeSpec {
-                cell_id: "cell-7".into(),
-                object: "T".into(),
-                goal: Some(pb::Pose::default()),
-                ..Default::default()
-            },
-        ))),
+    let task = step("submit live", c.tasks.submit_task(live_on("cell-7")))
+        .await
+        .unwrap()
+        .into_inner();
+    let l = lease(&mut c, "fake-cell-runner", pb::TaskKind::LiveEpisode).await;
+    let e = upload(
+        &mut c,
+        &l.lease_id,
+        None,
+        &episode_json(false, 2, 1),
+        true,
+        "cell-8",
+        "",
     )
     .await
-    .unwrap()
-    .into_inner();
-    let l = lease(&mut c, "fake-cell-runner", pb::TaskKind::LiveEpisode).await;
-    let e = upload(&mut c, &l.lease_id, &episode_json(false, 2, 1), true, "cell-8", "")
+    .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().contains("cell-7"), "{}", e.message());
+    let done = upload(&mut c, &l.lease_id, None, &episode_json(true, 3, 1), true, "", "")
+        .await
+        .unwrap();
+    // A live task has one episode: a second one is refused.
+    let e = upload(&mut c, &l.lease_id, Some(1), &episode_json(true, 3, 1), true, "", "")
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
-    assert!(e.message().contains("cell-7"), "{}", e.message());
-    let done = upload(&mut c, &l.lease_id, &episode_json(true, 3, 1), true, "", "")
+    assert!(e.message().starts_with("index:"), "{}", e.message());
+    // Another live task on the same cell, aborted.
+    let second = step("submit live", c.tasks.submit_task(live_on("cell-7")))
         .await
-        .unwrap();
+        .unwrap()
+        .into_inner();
+    let l2 = lease(&mut c, "fake-cell-runner", pb::TaskKind::LiveEpisode).await;
+    assert_eq!(l2.task.as_ref().map(|t| t.id.as_str()), Some(second.id.as_str()));
     let aborted = upload(
         &mut c,
-        &l.lease_id,
+        &l2.lease_id,
+        None,
         &episode_json(false, 2, 2),
         true,
         "cell-7",
@@ -467,9 +507,13 @@ async fn live_episode_records_take_the_tasks_cell_and_keep_an_abort_reason() {
         ("cell-7", "estop pressed")
     );
     let (_, page) = json(s.http, "GET", &format!("/api/v1/tasks/{}/episodes", task.id), T, None).await;
-    assert_eq!(page["episodes"][1]["abort_reason"], "estop pressed");
-    assert_eq!(page["episodes"][1]["cell_id"], "cell-7");
-    assert_eq!(page["episodes"][1]["live"], true);
+    assert_eq!(page["episodes"].as_array().map(Vec::len), Some(1), "{page}");
+    assert_eq!(page["episodes"][0]["index"], 0);
+    assert_eq!(page["episodes"][0]["attempt"], 1);
+    let (_, page) = json(s.http, "GET", &format!("/api/v1/tasks/{}/episodes", second.id), T, None).await;
+    assert_eq!(page["episodes"][0]["abort_reason"], "estop pressed");
+    assert_eq!(page["episodes"][0]["cell_id"], "cell-7");
+    assert_eq!(page["episodes"][0]["live"], true);
     s.stop().await;
 }
 

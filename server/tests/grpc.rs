@@ -341,6 +341,7 @@ async fn fake_worker_trains_and_watch_streams_to_the_end() {
             lease_id: lease.lease_id.clone(),
             epoch: 1,
             data: vec![1, 2, 3],
+            metrics: None,
         }),
     )
     .await
@@ -425,6 +426,7 @@ async fn fake_worker_trains_and_watch_streams_to_the_end() {
         c.worker.upload_episode(pb::UploadEpisodeRequest {
             lease_id: lease.lease_id.clone(),
             episode_json: episode.to_string(),
+            index: Some(0),
             ..Default::default()
         }),
     )
@@ -470,6 +472,9 @@ async fn fake_worker_trains_and_watch_streams_to_the_end() {
         kinds,
         vec!["state:1", "state:2", "state:3", "epoch:1", "epoch:2", "state:4"]
     );
+    // Every event says its attempt: none before the lease, then the first.
+    let attempts: Vec<u32> = events.iter().map(|e| e.attempt).collect();
+    assert_eq!(attempts, vec![0, 1, 1, 1, 1, 1]);
     // After the end, replay from a seq.
     let mut stream = step(
         "watch again",
@@ -1027,6 +1032,109 @@ async fn train_configs_are_checked_whole_at_submit() {
         .into_inner();
     assert_eq!(t.state, pb::TaskState::Queued as i32);
     s.stop().await;
+}
+
+/// Issue 11, finding 6: a typed training configuration is accepted beside
+/// the legacy JSON (one of them), checked by the same rules naming
+/// `train.config.<field>`, and stored with the JSON that runs.
+#[tokio::test]
+async fn typed_train_configs_are_checked_and_stored_with_their_json() {
+    let s = TestServer::start(true).await;
+    let mut c = clients(&s).await;
+    let with = |config: pb::TrainConfig, json: &str| {
+        let mut r = train("T");
+        if let Some(pb::submit_task_request::Spec::Train(t)) = &mut r.spec {
+            t.config = Some(config);
+            t.config_json = json.into();
+        }
+        r
+    };
+    let typed = pb::TrainConfig {
+        episodes_per_epoch: Some(3),
+        net: Some(pb::NetConfig { hidden: vec![16, 16] }),
+        optimizer: Some(pb::OptimizerConfig {
+            kind: pb::Optimizer::Adam as i32,
+            learning_rate: Some(1e-3),
+            ..Default::default()
+        }),
+        goal: Some(pb::Pose {
+            x: 0.05,
+            y: 0.0,
+            theta: 0.5,
+        }),
+        eval_episodes: Some(4),
+        ..Default::default()
+    };
+    let task = step("submit", c.tasks.submit_task(with(typed.clone(), "")))
+        .await
+        .unwrap()
+        .into_inner();
+    let Some(pb::task::Spec::Train(spec)) = task.spec else {
+        panic!("a train spec")
+    };
+    assert_eq!(spec.config.as_ref(), Some(&typed));
+    let stored: serde_json::Value = serde_json::from_str(&spec.config_json).unwrap();
+    assert_eq!(
+        stored,
+        serde_json::json!({"episodes_per_epoch": 3, "net": {"hidden": [16, 16]},
+                           "optimizer": {"kind": "adam", "learning_rate": 1e-3},
+                           "goal": [0.05, 0.0, 0.5], "eval_episodes": 4})
+    );
+    // What the worker parses is the configuration given.
+    let (config, eval_episodes, _) = parse_as_the_worker_does(&spec.config_json);
+    assert_eq!((config.episodes_per_epoch, eval_episodes), (3, Some(4)));
+    assert_eq!(config.net.hidden, vec![16, 16]);
+    let both = step("both", c.tasks.submit_task(with(typed, r#"{"warmup": 3}"#)))
+        .await
+        .unwrap_err();
+    assert_eq!(both.code(), Code::InvalidArgument);
+    assert!(both.message().starts_with("train.config: "), "{}", both.message());
+    for (config, field) in [
+        (
+            pb::TrainConfig {
+                batch_size: Some(65536),
+                ..Default::default()
+            },
+            "train.config.batch_size",
+        ),
+        (
+            pb::TrainConfig {
+                gamma: Some(f64::NAN),
+                ..Default::default()
+            },
+            "train.config.gamma",
+        ),
+        (
+            pb::TrainConfig {
+                optimizer: Some(pb::OptimizerConfig {
+                    kind: 9,
+                    ..Default::default()
+                }),
+                ..Default::default()
+            },
+            "train.config.optimizer.kind",
+        ),
+        (
+            pb::TrainConfig {
+                targets: Some(pb::TrainTargets {
+                    eval_episodes: Some(1_000_000),
+                    ..Default::default()
+                }),
+                ..Default::default()
+            },
+            "train.config.targets.eval_episodes",
+        ),
+    ] {
+        let e = step("submit", c.tasks.submit_task(with(config, ""))).await.unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument, "{field}: {}", e.message());
+        assert!(e.message().starts_with(&format!("{field}: ")), "{}", e.message());
+    }
+    s.stop().await;
+}
+
+/// The worker's parse of a stored `config_json` (core's parser).
+fn parse_as_the_worker_does(text: &str) -> (switchpush_core::learn::TrainConfig, Option<usize>, Option<u64>) {
+    switchpush_core::learn::TrainConfig::from_task_json(text, "train.config_json").expect("a valid config")
 }
 
 /// Issue 11: an error quotes at most a short prefix of a request value, so

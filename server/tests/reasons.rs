@@ -125,22 +125,6 @@ async fn tolerances_are_checked_at_submit_naming_the_field_and_stored_as_used() 
 async fn a_stored_aborted_episode_always_has_its_reason() {
     let s = TestServer::start(true).await;
     let (mut tasks, mut worker) = clients(&s).await;
-    let task = step("submit", tasks.submit_task(live(0.0, 0.0)))
-        .await
-        .unwrap()
-        .into_inner();
-    let l = step(
-        "lease",
-        worker.lease_task(pb::LeaseTaskRequest {
-            worker_id: "w".into(),
-            kinds: vec![pb::TaskKind::LiveEpisode as i32],
-            lease_seconds: 30,
-        }),
-    )
-    .await
-    .unwrap()
-    .into_inner();
-    assert_eq!(l.task.map(|t| t.id), Some(task.id.clone()));
     let base = json!({"success": false, "decisions": 3, "final_pose": [0.1, 0.0, 0.0], "goal": [0.0, 0.0, 0.0],
                       "tolerance": {"position": 0.015, "angle": 0.0436}});
     let with = |extra: Value| {
@@ -148,7 +132,16 @@ async fn a_stored_aborted_episode_always_has_its_reason() {
         v.as_object_mut().unwrap().extend(extra.as_object().unwrap().clone());
         v
     };
+    // A live task has one episode: each upload is a live task of its own
+    // (submitted and leased here), returning the stored episode and the
+    // lease.
     let mut upload = async |episode: Value, abort_reason: &str| {
+        let task = step("submit", tasks.submit_task(live(0.0, 0.0)))
+            .await
+            .unwrap()
+            .into_inner();
+        let l = lease_one(&mut worker, "w", pb::TaskKind::LiveEpisode).await;
+        assert_eq!(l.task.map(|t| t.id), Some(task.id.clone()));
         let r = step(
             "upload",
             worker.upload_episode(pb::UploadEpisodeRequest {
@@ -157,32 +150,36 @@ async fn a_stored_aborted_episode_always_has_its_reason() {
                 live: true,
                 cell_id: String::new(),
                 abort_reason: abort_reason.into(),
+                index: None,
             }),
         )
         .await
         .unwrap()
         .into_inner();
-        step("get", tasks.get_episode(pb::GetEpisodeRequest { id: r.episode_id }))
+        let e = step("get", tasks.get_episode(pb::GetEpisodeRequest { id: r.episode_id }))
             .await
             .unwrap()
-            .into_inner()
+            .into_inner();
+        (e, l.lease_id)
     };
     // The reason given with the upload.
-    let a = upload(with(json!({"end": "aborted"})), "cell lost: no heartbeat for 160 ms").await;
+    let (a, _) = upload(with(json!({"end": "aborted"})), "cell lost: no heartbeat for 160 ms").await;
     assert_eq!(a.abort_reason, "cell lost: no heartbeat for 160 ms");
+    // A live task's one episode is index 0 when the upload gives none.
+    assert_eq!(a.index, Some(0));
     // Only in the episode's JSON (as `switchpush live --json` prints it).
-    let b = upload(
+    let (b, _) = upload(
         with(json!({"end": "aborted", "abort_reason": "stale mocap: no sample for 120 ms"})),
         "",
     )
     .await;
     assert_eq!(b.abort_reason, "stale mocap: no sample for 120 ms");
     // Aborted with no reason anywhere: stored saying so, never empty.
-    let c = upload(with(json!({"end": "aborted"})), "").await;
+    let (c, _) = upload(with(json!({"end": "aborted"})), "").await;
     assert_eq!(c.abort_reason, "aborted; the worker gave no reason");
     // A decision-limit episode is not aborted; its reason and tolerances
     // stay in its metrics.
-    let d = upload(
+    let (d, lease_id) = upload(
         with(json!({"end": "decision_limit", "reason": "decision limit: 70 decisions without reaching the goal"})),
         "",
     )
@@ -192,13 +189,12 @@ async fn a_stored_aborted_episode_always_has_its_reason() {
     assert_eq!(m["reason"], "decision limit: 70 decisions without reaching the goal");
     assert_eq!(m["tolerance"]["position"], 0.015);
     // REST shows the same reasons.
-    let (_, page) = json(s.http, "GET", &format!("/api/v1/tasks/{}/episodes", task.id), T, None).await;
-    let reasons: Vec<&str> = page["episodes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|e| e["abort_reason"].as_str().unwrap())
-        .collect();
+    let mut reasons = Vec::new();
+    for e in [&a, &b, &c, &d] {
+        let (status, got) = json(s.http, "GET", &format!("/api/v1/episodes/{}", e.id), T, None).await;
+        assert_eq!(status, 200, "{got}");
+        reasons.push(got["abort_reason"].as_str().unwrap().to_string());
+    }
     assert_eq!(
         reasons,
         [
@@ -212,7 +208,7 @@ async fn a_stored_aborted_episode_always_has_its_reason() {
     let e = step(
         "upload",
         worker.upload_episode(pb::UploadEpisodeRequest {
-            lease_id: l.lease_id.clone(),
+            lease_id,
             episode_json: with(json!({"end": "aborted", "abort_reason": 7})).to_string(),
             live: true,
             ..Default::default()

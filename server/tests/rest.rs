@@ -1,5 +1,6 @@
 //! The REST API: the same data as gRPC, error JSON naming the field, auth,
-//! and the OpenAPI document.
+//! strict bodies, task events as server-sent events, idempotent object
+//! registration, and the OpenAPI document.
 
 mod common;
 
@@ -320,7 +321,7 @@ async fn rest_errors_name_the_field() {
     assert_eq!(error_of(&e), ("INVALID_ARGUMENT", "pose", "pose: required"));
     let (status, e) = json(s.http, "POST", "/api/v1/plan", T, Some(json!({"object": 5}))).await;
     assert_eq!(status, 400);
-    assert_eq!(error_of(&e).1, "body");
+    assert_eq!(error_of(&e).1, "object");
     let (status, e) = json(s.http, "GET", "/api/v1/nothing-here", T, None).await;
     assert_eq!(status, 404);
     assert_eq!(error_of(&e).0, "NOT_FOUND");
@@ -451,5 +452,342 @@ async fn openapi_document_lists_the_paths() {
     for schema in ["Episode", "EpisodePage", "TrajectoryPoint", "WorkerList"] {
         assert!(schemas.contains_key(schema), "{schema} missing");
     }
+    s.stop().await;
+}
+
+/// Issue 11, finding 7: a body must be a JSON object whose every field is
+/// known; errors name the field by its path, and empty query parameters
+/// are refused naming them.
+#[tokio::test]
+async fn rest_bodies_are_strict_and_errors_name_the_field() {
+    let s = TestServer::start(true).await;
+    let triangle = json!([{"x": 0, "y": 0}, {"x": 0.1, "y": 0}, {"x": 0, "y": 0.1}]);
+    for (path, body, field) in [
+        (
+            "/api/v1/objects",
+            json!({"name": "tri", "polygon": triangle, "pusher_raduis": 0.01}),
+            "pusher_raduis",
+        ),
+        (
+            "/api/v1/objects",
+            json!({"name": "tri", "polygon": triangle, "colour": "red"}),
+            "colour",
+        ),
+        (
+            "/api/v1/objects",
+            json!({"name": "tri", "polygon": [{"x": 0, "y": 0, "z": 1}]}),
+            "polygon[0].z",
+        ),
+        (
+            "/api/v1/tasks",
+            json!({"train": {"object": "T", "colour": "red"}}),
+            "train.colour",
+        ),
+        (
+            "/api/v1/tasks",
+            json!({"evaluate": {"object": "T", "episodes": -1}}),
+            "evaluate.episodes",
+        ),
+        ("/api/v1/tasks", json!({"trian": {"object": "T"}}), "trian"),
+        ("/api/v1/plan", json!({"object": 5}), "object"),
+        (
+            "/api/v1/plan",
+            json!({"object": "T", "pose": {"x": 0, "y": 0, "theta": 0, "phi": 1}}),
+            "pose.phi",
+        ),
+        (
+            "/api/v1/models/m/alias",
+            json!({"alias": "production", "force": true}),
+            "force",
+        ),
+    ] {
+        let (status, e) = json(s.http, "POST", path, T, Some(body.clone())).await;
+        assert_eq!(status, 400, "{body}: {e}");
+        let (code, f, message) = error_of(&e);
+        assert_eq!((code, f), ("INVALID_ARGUMENT", field), "{body}: {e}");
+        assert!(message.starts_with(&format!("{field}: ")), "{message}");
+    }
+    let (_, e) = json(
+        s.http,
+        "POST",
+        "/api/v1/objects",
+        T,
+        Some(json!({"name": "tri", "polygon": triangle, "pusher_raduis": 0.01})),
+    )
+    .await;
+    assert!(error_of(&e).2.contains("unknown field `pusher_raduis`"), "{e}");
+    // Not an object: said so, not an error about some field.
+    for (body, got) in [
+        (&b"[]"[..], "an array"),
+        (b"\"tri\"", "a string"),
+        (b"7", "a number"),
+        (b"null", "null"),
+        (b"", "an empty body"),
+    ] {
+        let (status, _, e) = http_raw(
+            s.http,
+            "POST",
+            "/api/v1/objects",
+            T,
+            &[("content-type", "application/json")],
+            body,
+        )
+        .await;
+        let e: Value = serde_json::from_slice(&e).unwrap();
+        assert_eq!(status, 400, "{e}");
+        let (_, field, message) = error_of(&e);
+        assert_eq!(field, "body", "{e}");
+        assert!(
+            message.contains("expected a JSON object") && message.contains(got),
+            "{message}"
+        );
+    }
+    let (status, _, e) = http_raw(
+        s.http,
+        "POST",
+        "/api/v1/plan",
+        T,
+        &[("content-type", "application/json")],
+        br#"{"object": "T"} {"object": "L"}"#,
+    )
+    .await;
+    let e: Value = serde_json::from_slice(&e).unwrap();
+    assert_eq!((status, error_of(&e).1), (400, "body"), "{e}");
+    let (status, _, e) = http_raw(
+        s.http,
+        "POST",
+        "/api/v1/plan",
+        T,
+        &[("content-type", "text/plain")],
+        b"{}",
+    )
+    .await;
+    let e: Value = serde_json::from_slice(&e).unwrap();
+    assert_eq!((status, error_of(&e).1), (400, "body"), "{e}");
+    // Empty query parameters are refused, naming them.
+    let (_, task) = json(
+        s.http,
+        "POST",
+        "/api/v1/tasks",
+        T,
+        Some(json!({"evaluate": {"object": "T"}})),
+    )
+    .await;
+    let id = task["id"].as_str().unwrap();
+    for (path, field) in [
+        ("/api/v1/tasks?page_size=".to_string(), "page_size"),
+        ("/api/v1/objects/T?version=".to_string(), "version"),
+        (format!("/api/v1/tasks/{id}/episodes?page_size="), "page_size"),
+        (format!("/api/v1/tasks/{id}/events?since="), "since"),
+        (format!("/api/v1/tasks/{id}/events?since=1&after_seq=1"), "since"),
+    ] {
+        let (status, e) = json(s.http, "GET", &path, T, None).await;
+        assert_eq!((status, error_of(&e).1), (400, field), "{path}: {e}");
+    }
+    s.stop().await;
+}
+
+/// Re-registering an object's latest spec returns that version unchanged
+/// (what objects.proto says); another spec is the next version.
+#[tokio::test]
+async fn re_registering_an_identical_object_returns_its_latest_version() {
+    let s = TestServer::start(true).await;
+    let square = |side: f64| {
+        json!({"name": "square", "polygon": [{"x": 0, "y": 0}, {"x": side, "y": 0}, {"x": side, "y": side},
+                                                  {"x": 0, "y": side}]})
+    };
+    let (_, v1) = json(s.http, "POST", "/api/v1/objects", T, Some(square(0.1))).await;
+    let (_, again) = json(s.http, "POST", "/api/v1/objects", T, Some(square(0.1))).await;
+    assert_eq!(v1["version"], 1, "{v1}");
+    assert_eq!(again, v1, "the same version, unchanged");
+    let (_, v2) = json(s.http, "POST", "/api/v1/objects", T, Some(square(0.12))).await;
+    assert_eq!(v2["version"], 2, "{v2}");
+    let (_, v2again) = json(s.http, "POST", "/api/v1/objects", T, Some(square(0.12))).await;
+    assert_eq!(v2again["version"], 2);
+    // Through gRPC too.
+    let mut objects = ObjectServiceClient::with_interceptor(s.channel().await, bearer(CLIENT_TOKEN));
+    let req = pb::RegisterObjectRequest {
+        name: "square".into(),
+        polygon: [(0.0, 0.0), (0.12, 0.0), (0.12, 0.12), (0.0, 0.12)]
+            .map(|(x, y)| pb::Vec2 { x, y })
+            .to_vec(),
+        ..Default::default()
+    };
+    let got = step("register", objects.register_object(req))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        (got.version, got.created_unix_ms),
+        (2, v2["created_unix_ms"].as_i64().unwrap())
+    );
+    s.stop().await;
+}
+
+/// The OpenAPI document says what the server enforces: unsigned formats,
+/// bounds, lengths, patterns, required fields; public operations; the
+/// weights as binary; a server; both forms of the events.
+#[tokio::test]
+async fn openapi_declares_formats_bounds_public_operations_and_binary_weights() {
+    let s = TestServer::start(true).await;
+    let (status, doc) = json(s.http, "GET", "/api/v1/openapi.json", None, None).await;
+    assert_eq!(status, 200);
+    let schema = |name: &str| doc["components"]["schemas"][name].clone();
+    let prop = |name: &str, field: &str| schema(name)["properties"][field].clone();
+    assert_eq!(prop("EvaluateSpec", "episodes")["format"], "uint32");
+    assert_eq!(prop("EvaluateSpec", "episodes")["maximum"], 10000);
+    assert_eq!(prop("EvaluateSpec", "episodes")["minimum"], 0);
+    assert_eq!(prop("EvaluateSpec", "seed")["format"], "uint64");
+    assert_eq!(prop("TrainSpec", "epochs")["maximum"], 10000);
+    assert_eq!(prop("TrainSpec", "config_json")["maxLength"], 65536);
+    assert_eq!(prop("ModelVersion", "size_bytes")["format"], "uint64");
+    assert_eq!(prop("RegisterObject", "name")["maxLength"], 64);
+    assert_eq!(prop("RegisterObject", "name")["pattern"], "^[A-Za-z0-9._-]{1,64}$");
+    assert_eq!(prop("RegisterObject", "polygon")["minItems"], 3);
+    assert_eq!(prop("RegisterObject", "push_points")["maxItems"], 64);
+    assert_eq!(prop("SubmitTask", "idempotency_key")["maxLength"], 128);
+    assert_eq!(prop("Episode", "attempt")["format"], "uint32");
+    for (name, required) in [
+        ("RegisterObject", &["name", "polygon"][..]),
+        ("TrainSpec", &["object"]),
+        ("EvaluateSpec", &["object"]),
+        ("LiveEpisodeSpec", &["cell_id", "object", "goal"]),
+        ("PlanRequest", &["object", "pose", "goal"]),
+        ("SetAlias", &["alias"]),
+        ("Vec2", &["x", "y"]),
+    ] {
+        let s = schema(name);
+        let have: Vec<&str> = s["required"]
+            .as_array()
+            .map(|a| a.iter().filter_map(|v| v.as_str()).collect())
+            .unwrap_or_default();
+        for r in required {
+            assert!(have.contains(r), "{name}.{r} not required: {have:?}");
+        }
+    }
+    // Public operations override the global bearer security.
+    assert_eq!(doc["security"], json!([{"bearer": []}]));
+    assert_eq!(doc["paths"]["/healthz"]["get"]["security"], json!([]));
+    assert_eq!(doc["paths"]["/api/v1/openapi.json"]["get"]["security"], json!([]));
+    assert!(doc["paths"]["/api/v1/objects"]["get"].get("security").is_none());
+    // The weights are binary.
+    let weights = &doc["paths"]["/api/v1/models/{id}/weights"]["get"]["responses"]["200"]["content"];
+    let binary = &weights["application/octet-stream"]["schema"];
+    let binary = match binary.get("$ref").and_then(|r| r.as_str()) {
+        Some(r) => schema(r.rsplit('/').next().unwrap()),
+        None => binary.clone(),
+    };
+    assert_eq!(
+        (binary["type"].as_str(), binary["format"].as_str()),
+        (Some("string"), Some("binary"))
+    );
+    assert_eq!(doc["servers"][0]["url"], "/");
+    let events = &doc["paths"]["/api/v1/tasks/{id}/events"]["get"]["responses"]["200"]["content"];
+    assert!(
+        events.get("text/event-stream").is_some() && events.get("application/json").is_some(),
+        "{events}"
+    );
+    s.stop().await;
+}
+
+async fn next_event(rx: &mut tokio::sync::mpsc::Receiver<SseMessage>) -> Option<SseMessage> {
+    step("next event", rx.recv()).await
+}
+
+/// The REST form of WatchTask: `GET /api/v1/tasks/{id}/events` as
+/// server-sent events replays the stored events, streams live ones and
+/// ends with the task; `Last-Event-ID` and `since` replay from later.
+#[tokio::test]
+async fn task_events_stream_as_server_sent_events_to_the_end() {
+    let s = TestServer::start(true).await;
+    let mut worker = WorkerServiceClient::with_interceptor(s.channel().await, bearer(WORKER_TOKEN));
+    let (_, task) = json(
+        s.http,
+        "POST",
+        "/api/v1/tasks",
+        T,
+        Some(json!({"train": {"object": "T", "epochs": 2}})),
+    )
+    .await;
+    let id = task["id"].as_str().unwrap().to_string();
+    let path = format!("/api/v1/tasks/{id}/events");
+    let (status, content_type, mut rx) = sse(s.http, &path, T, &[]).await;
+    assert_eq!(status, 200);
+    assert!(content_type.starts_with("text/event-stream"), "{content_type}");
+    // The stored one first.
+    let queued = next_event(&mut rx).await.expect("the queued event");
+    assert_eq!((queued.id.as_str(), queued.event.as_str()), ("1", "state"));
+    let data: Value = serde_json::from_str(&queued.data).unwrap();
+    assert_eq!(
+        (data["seq"].as_u64(), data["state"].as_str()),
+        (Some(1), Some("TASK_STATE_QUEUED"))
+    );
+    // Then live ones, as a worker makes them.
+    let lease = lease_one(&mut worker, "w", pb::TaskKind::Train).await;
+    let leased = next_event(&mut rx).await.expect("the leased event");
+    assert_eq!((leased.id.as_str(), leased.event.as_str()), ("2", "state"));
+    let metrics = |epoch| pb::EpochMetrics {
+        epoch,
+        success_rate: 0.5,
+        ..Default::default()
+    };
+    for epoch in 1..=2 {
+        step(
+            "checkpoint",
+            worker.upload_checkpoint(pb::UploadCheckpointRequest {
+                lease_id: lease.lease_id.clone(),
+                epoch,
+                data: vec![epoch as u8],
+                metrics: Some(metrics(epoch)),
+            }),
+        )
+        .await
+        .unwrap();
+        let e = next_event(&mut rx).await.expect("an epoch event");
+        assert_eq!(e.event, "epoch");
+        let data: Value = serde_json::from_str(&e.data).unwrap();
+        assert_eq!(
+            (data["epoch"]["epoch"].as_u64(), data["attempt"].as_u64()),
+            (Some(epoch as u64), Some(1))
+        );
+    }
+    step(
+        "complete",
+        worker.complete_task(pb::CompleteTaskRequest {
+            lease_id: lease.lease_id,
+            success: true,
+            result_json: "{}".into(),
+            ..Default::default()
+        }),
+    )
+    .await
+    .unwrap();
+    let done = next_event(&mut rx).await.expect("the final state");
+    assert_eq!((done.id.as_str(), done.event.as_str()), ("5", "state"));
+    assert!(done.data.contains("TASK_STATE_SUCCEEDED"), "{}", done.data);
+    // The stream ends with the task.
+    assert_eq!(next_event(&mut rx).await, None);
+    // A reconnect replays after the last event it saw; since does the same.
+    for headers in [&[("last-event-id", "3")][..], &[]] {
+        let path = if headers.is_empty() {
+            format!("{path}?since=3")
+        } else {
+            path.clone()
+        };
+        let (_, _, mut rx) = sse(s.http, &path, T, headers).await;
+        let mut ids = Vec::new();
+        while let Some(m) = next_event(&mut rx).await {
+            ids.push(m.id);
+        }
+        assert_eq!(ids, ["4", "5"], "{path} {headers:?}");
+    }
+    // Without the event-stream Accept it is the JSON list, as before.
+    let (_, list) = json(s.http, "GET", &format!("{path}?since=3"), T, None).await;
+    assert_eq!(list["events"].as_array().map(Vec::len), Some(2), "{list}");
+    // Unknown tasks and bad ids are errors before any stream.
+    let (status, _, _) = sse(s.http, "/api/v1/tasks/nope/events", T, &[]).await;
+    assert_eq!(status, 404);
+    let (status, _, _) = sse(s.http, &path, T, &[("last-event-id", "x")]).await;
+    assert_eq!(status, 400);
     s.stop().await;
 }

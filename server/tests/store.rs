@@ -1,6 +1,9 @@
 //! Unit tests of the SQLite store: object versioning, built-ins, leases and
 //! the reaper, exactly-once completion, cancel, idempotent submit,
-//! pagination, model versions and aliases, foreign keys.
+//! pagination, model versions and aliases, foreign keys; and nothing a
+//! re-leased task does counted twice (episodes one per index, events
+//! labelled by attempt, epochs once, one model version per task, lapsed
+//! leases refused).
 
 mod common;
 
@@ -173,7 +176,10 @@ async fn lease_heartbeat_and_requeue_count_attempts() {
 async fn completion_is_recorded_exactly_once_and_stale_leases_are_rejected() {
     let dir = tempfile::tempdir().unwrap();
     let store = open(&dir).await;
-    let (task, _) = step("submit", store.submit(&eval_spec(1), None)).await.unwrap();
+    // A training task: it needs no stored episodes to succeed.
+    let (task, _) = step("submit", store.submit(&train_spec("T", 1, 1), None))
+        .await
+        .unwrap();
     let old = step("lease", store.lease("w1", &[], 1)).await.unwrap().unwrap();
     step("reap", store.requeue_expired(now_ms() + 10_000)).await.unwrap();
     let new = step("lease", store.lease("w2", &[], 30)).await.unwrap().unwrap();
@@ -362,6 +368,7 @@ async fn model_versions_have_checked_sha256_lineage_and_aliases() {
         weights: weights.to_vec(),
         expected_sha256: None,
         task_id: None,
+        lease_id: None,
     };
     let a = step("insert", store.insert_model_version(&new(b"weights-a", None)))
         .await
@@ -459,16 +466,21 @@ async fn foreign_keys_are_enforced() {
     ));
     let e = step(
         "episode",
-        store.insert_episode(&NewEpisode {
-            task_id: "missing".into(),
-            success: true,
-            metrics_json: "{}".into(),
-            trajectory_json: "{}".into(),
-            ..Default::default()
-        }),
+        store.insert_episode(
+            "no-such-lease",
+            &NewEpisode {
+                success: true,
+                metrics_json: "{}".into(),
+                trajectory_json: "{}".into(),
+                ..Default::default()
+            },
+        ),
     )
     .await;
-    assert!(matches!(e, Err(StoreError::NotFound { field: "task_id", .. })));
+    assert!(
+        matches!(e, Err(StoreError::NotFound { field: "lease_id", .. })),
+        "{e:?}"
+    );
 }
 
 #[tokio::test]
@@ -480,14 +492,346 @@ async fn checkpoints_replace_and_follow_the_task_across_leases() {
         .unwrap();
     let l1 = step("lease", store.lease("w", &[], 1)).await.unwrap().unwrap();
     assert!(step("get", store.checkpoint(&l1.lease_id)).await.unwrap().is_none());
-    step("put", store.put_checkpoint(&l1.lease_id, 1, b"one"))
+    step("put", store.put_checkpoint(&l1.lease_id, 1, b"one", None))
         .await
         .unwrap();
-    step("put", store.put_checkpoint(&l1.lease_id, 2, b"two"))
+    step("put", store.put_checkpoint(&l1.lease_id, 2, b"two", None))
         .await
         .unwrap();
     step("reap", store.requeue_expired(now_ms() + 10_000)).await.unwrap();
     let l2 = step("lease", store.lease("w2", &[], 30)).await.unwrap().unwrap();
     let c = step("get", store.checkpoint(&l2.lease_id)).await.unwrap().unwrap();
     assert_eq!((c.epoch, c.data.as_slice()), (2, b"two".as_slice()));
+}
+
+/// The field of an `Invalid` error.
+fn invalid_field<T>(r: &Result<T, StoreError>) -> Option<&'static str> {
+    match r {
+        Err(StoreError::Invalid { field, .. }) => Some(field),
+        _ => None,
+    }
+}
+
+fn eval_of(episodes: u32) -> TaskSpec {
+    TaskSpec::Evaluate(EvaluateSpec {
+        object: "T".into(),
+        object_version: 1,
+        selector: "greedy".into(),
+        method: Method::SpMpc,
+        episodes,
+        seed: 5,
+        ..Default::default()
+    })
+}
+
+/// An episode at `index`, tagged with who stored it.
+fn episode(index: u32, tag: &str) -> NewEpisode {
+    NewEpisode {
+        index,
+        success: index.is_multiple_of(2),
+        metrics_json: serde_json::json!({"tag": tag, "index": index}).to_string(),
+        trajectory_json: r#"{"trajectory":[],"rounds":[]}"#.into(),
+        ..Default::default()
+    }
+}
+
+fn tag(e: &EpisodeRecord) -> String {
+    let m: serde_json::Value = serde_json::from_str(&e.metrics_json).unwrap();
+    m["tag"].as_str().unwrap().to_string()
+}
+
+/// Issue 11, finding 2: an evaluation of 16 whose first attempt stored 5
+/// episodes and lapsed, then ran whole again, has exactly 16 episodes, the
+/// replaced ones saying attempt 2; the lapsed lease stores nothing.
+#[tokio::test]
+async fn a_re_leased_evaluation_has_exactly_one_episode_per_index() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = open(&dir).await;
+    let (task, _) = step("submit", store.submit(&eval_of(16), None)).await.unwrap();
+    let first = step("lease", store.lease("w-a", &[], 30)).await.unwrap().unwrap();
+    let mut first_ids = Vec::new();
+    for i in 0..5 {
+        let e = step("upload", store.insert_episode(&first.lease_id, &episode(i, "a")))
+            .await
+            .unwrap();
+        assert_eq!((e.attempt, e.index), (1, Some(i)));
+        first_ids.push(e.id);
+    }
+    // Worker A dies: its lease lapses and the task goes back to the queue.
+    step("reap", store.requeue_expired(now_ms() + 60_000)).await.unwrap();
+    let stale = step("stale upload", store.insert_episode(&first.lease_id, &episode(5, "a"))).await;
+    assert!(matches!(stale, Err(StoreError::StaleLease { .. })), "{stale:?}");
+    let second = step("lease", store.lease("w-b", &[], 30)).await.unwrap().unwrap();
+    assert_eq!((second.task.id.as_str(), second.task.attempts), (task.id.as_str(), 2));
+    // A's lease stays refused while B holds the task.
+    let stale = step("stale upload", store.insert_episode(&first.lease_id, &episode(6, "a"))).await;
+    assert!(matches!(stale, Err(StoreError::StaleLease { .. })), "{stale:?}");
+    for i in 0..16 {
+        let e = step("upload", store.insert_episode(&second.lease_id, &episode(i, "b")))
+            .await
+            .unwrap();
+        assert_eq!((e.attempt, e.index), (2, Some(i)));
+    }
+    let stored = step("episodes", store.episodes(&task.id)).await.unwrap();
+    assert_eq!(stored.len(), 16);
+    let mut indices: Vec<u32> = stored.iter().map(|e| e.index.unwrap()).collect();
+    indices.sort();
+    assert_eq!(indices, (0..16).collect::<Vec<_>>());
+    assert!(stored.iter().all(|e| e.attempt == 2 && tag(e) == "b"));
+    assert!(
+        stored.iter().all(|e| !first_ids.contains(&e.id)),
+        "replaced episodes get new ids"
+    );
+    let (page, next) = step("list", store.list_episodes(&task.id, 100, "")).await.unwrap();
+    assert_eq!((page.len(), next.as_str()), (16, ""));
+    // A retry of the same upload gets the stored episode back; other
+    // content at a stored index of this attempt is a conflict; an index
+    // past the task's episodes is refused.
+    let again = step("retry", store.insert_episode(&second.lease_id, &episode(3, "b")))
+        .await
+        .unwrap();
+    assert_eq!(Some(&again), stored.iter().find(|e| e.index == Some(3)));
+    let other = step("other", store.insert_episode(&second.lease_id, &episode(3, "c"))).await;
+    assert!(
+        matches!(other, Err(StoreError::Conflict { field: "index", .. })),
+        "{other:?}"
+    );
+    let past = step("past", store.insert_episode(&second.lease_id, &episode(16, "b"))).await;
+    assert_eq!(invalid_field(&past), Some("index"), "{past:?}");
+    assert_eq!(step("episodes", store.episodes(&task.id)).await.unwrap().len(), 16);
+    let done = step(
+        "complete",
+        store.complete(
+            &second.lease_id,
+            &Outcome {
+                success: true,
+                result_json: "{}".into(),
+                ..Default::default()
+            },
+        ),
+    )
+    .await
+    .unwrap();
+    assert_eq!(done.state, TaskState::Succeeded, "{}", done.error);
+}
+
+/// An evaluation reported as a success without all its episodes stored is
+/// recorded as a failure that says which are missing.
+#[tokio::test]
+async fn an_evaluation_succeeds_only_with_every_episode_stored() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = open(&dir).await;
+    let (task, _) = step("submit", store.submit(&eval_of(4), None)).await.unwrap();
+    let l = step("lease", store.lease("w", &[], 30)).await.unwrap().unwrap();
+    for i in [0, 2] {
+        step("upload", store.insert_episode(&l.lease_id, &episode(i, "x")))
+            .await
+            .unwrap();
+    }
+    let ok = Outcome {
+        success: true,
+        result_json: "{}".into(),
+        ..Default::default()
+    };
+    let done = step("complete", store.complete(&l.lease_id, &ok)).await.unwrap();
+    assert_eq!(done.state, TaskState::Failed);
+    assert!(
+        done.error.contains("only 2 of the task's 4 episodes") && done.error.contains("index 1, 3"),
+        "{}",
+        done.error
+    );
+    assert_eq!(
+        step("get", store.task(&task.id)).await.unwrap().state,
+        TaskState::Failed
+    );
+}
+
+/// A lease past its expiry holds nothing even before the reaper re-queues
+/// its task: uploads, heartbeats, checkpoints and completion are refused.
+#[tokio::test]
+async fn a_lapsed_lease_is_refused_before_the_reaper_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = open(&dir).await;
+    step("submit", store.submit(&eval_of(2), None)).await.unwrap();
+    let l = step("lease", store.lease("w", &[], 1)).await.unwrap().unwrap();
+    step("upload", store.insert_episode(&l.lease_id, &episode(0, "x")))
+        .await
+        .unwrap();
+    tokio::time::sleep(std::time::Duration::from_millis(1_200)).await;
+    fn lapsed<T>(r: &Result<T, StoreError>) -> bool {
+        matches!(r, Err(StoreError::LapsedLease { .. }))
+    }
+    let r = step("upload", store.insert_episode(&l.lease_id, &episode(1, "x"))).await;
+    assert!(lapsed(&r), "{r:?}");
+    let r = step("heartbeat", store.heartbeat(&l.lease_id)).await;
+    assert!(lapsed(&r), "{r:?}");
+    let r = step("checkpoint", store.put_checkpoint(&l.lease_id, 1, b"x", None)).await;
+    assert!(lapsed(&r), "{r:?}");
+    let r = step("complete", store.complete(&l.lease_id, &Outcome::default())).await;
+    assert!(lapsed(&r), "{r:?}");
+    let e = r.unwrap_err().to_string();
+    assert!(e.starts_with("lease_id: ") && e.contains("lapsed"), "{e}");
+}
+
+fn epoch_metrics(epoch: u32) -> EpochMetrics {
+    EpochMetrics {
+        epoch,
+        success_rate: 0.5,
+        ..Default::default()
+    }
+}
+
+/// A checkpoint of `epoch` with its metrics.
+async fn checkpoint(store: &Store, lease_id: &str, epoch: u32) -> Result<(), StoreError> {
+    store
+        .put_checkpoint(lease_id, epoch, b"checkpoint", Some(&epoch_metrics(epoch)))
+        .await
+}
+
+/// Events say their attempt; a resumed task's repeated epoch is not
+/// appended again (from a checkpoint upload or a progress report); an
+/// episode event must name an episode of the reporting attempt, once.
+#[tokio::test]
+async fn a_re_leased_task_never_repeats_an_event() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = open(&dir).await;
+    let (task, _) = step("submit", store.submit(&eval_of(3), None)).await.unwrap();
+    let epoch = epoch_metrics;
+    let l1 = step("lease", store.lease("w-a", &[], 30)).await.unwrap().unwrap();
+    step("checkpoint 1", checkpoint(&store, &l1.lease_id, 1)).await.unwrap();
+    step("checkpoint 2", checkpoint(&store, &l1.lease_id, 2)).await.unwrap();
+    let bad = step("mismatch", store.put_checkpoint(&l1.lease_id, 3, b"3", Some(&epoch(4)))).await;
+    assert_eq!(invalid_field(&bad), Some("metrics.epoch"), "{bad:?}");
+    let a0 = step("upload", store.insert_episode(&l1.lease_id, &episode(0, "a")))
+        .await
+        .unwrap();
+    let result = |e: &EpisodeRecord| {
+        EventBody::Episode(EpisodeResult {
+            episode_id: e.id.clone(),
+            success: !e.success,
+            decisions: 4,
+            ..Default::default()
+        })
+    };
+    step("episode event", store.report_progress(&l1.lease_id, &[result(&a0)]))
+        .await
+        .unwrap();
+    // The same episode again: not appended.
+    let seqs = step("repeat", store.report_progress(&l1.lease_id, &[result(&a0)]))
+        .await
+        .unwrap();
+    assert!(seqs.is_empty(), "{seqs:?}");
+    step("reap", store.requeue_expired(now_ms() + 60_000)).await.unwrap();
+    let l2 = step("lease", store.lease("w-b", &[], 30)).await.unwrap().unwrap();
+    // Resumed from checkpoint 2: epoch 2 again is dropped, 3 is appended.
+    step("checkpoint 2 again", checkpoint(&store, &l2.lease_id, 2))
+        .await
+        .unwrap();
+    let seqs = step(
+        "epoch 2 reported",
+        store.report_progress(&l2.lease_id, &[EventBody::Epoch(epoch(2))]),
+    )
+    .await
+    .unwrap();
+    assert!(seqs.is_empty(), "{seqs:?}");
+    step("checkpoint 3", checkpoint(&store, &l2.lease_id, 3)).await.unwrap();
+    // An event of the first attempt's episode is refused; of none, too.
+    let e = step("old episode", store.report_progress(&l2.lease_id, &[result(&a0)])).await;
+    assert_eq!(invalid_field(&e), Some("events.episode"), "{e:?}");
+    let none = EventBody::Episode(EpisodeResult::default());
+    let e = step("no episode", store.report_progress(&l2.lease_id, &[none])).await;
+    assert_eq!(invalid_field(&e), Some("events.episode"), "{e:?}");
+    let b0 = step("upload", store.insert_episode(&l2.lease_id, &episode(0, "b")))
+        .await
+        .unwrap();
+    step("episode event", store.report_progress(&l2.lease_id, &[result(&b0)]))
+        .await
+        .unwrap();
+    let events = step("events", store.events_after(&task.id, 0, 100)).await.unwrap();
+    let epochs: Vec<(u32, u32)> = events
+        .iter()
+        .filter_map(|e| match &e.event {
+            EventBody::Epoch(m) => Some((e.attempt, m.epoch)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(epochs, [(1, 1), (1, 2), (2, 3)]);
+    let episodes: Vec<(u32, Option<u32>, bool, String)> = events
+        .iter()
+        .filter_map(|e| match &e.event {
+            EventBody::Episode(r) => Some((e.attempt, r.index, r.success, r.episode_id.clone())),
+            _ => None,
+        })
+        .collect();
+    // The success is the stored episode's, not the report's.
+    assert_eq!(
+        episodes,
+        [
+            (1, Some(0), a0.success, a0.id.clone()),
+            (2, Some(0), b0.success, b0.id.clone())
+        ]
+    );
+    let states: Vec<(u32, EventBody)> = events
+        .iter()
+        .filter(|e| matches!(e.event, EventBody::State(_)))
+        .map(|e| (e.attempt, e.event.clone()))
+        .collect();
+    assert_eq!(
+        states,
+        [
+            (0, EventBody::State(TaskState::Queued)),
+            (1, EventBody::State(TaskState::Leased)),
+            (1, EventBody::State(TaskState::Queued)),
+            (2, EventBody::State(TaskState::Leased)),
+        ]
+    );
+}
+
+/// A training task stores one model version: its re-leased attempt's
+/// upload (other weights) gets the first version back, and the database
+/// refuses a second row for the task.
+#[tokio::test]
+async fn a_task_stores_at_most_one_model_version() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = open(&dir).await;
+    let (task, _) = step("submit", store.submit(&train_spec("T", 1, 9), None))
+        .await
+        .unwrap();
+    let new = |weights: &[u8], lease_id: &str| NewModelVersion {
+        object: "T".into(),
+        object_version: 1,
+        method: Method::SpMpc,
+        seed: 9,
+        hyperparameters_json: "{}".into(),
+        metrics_json: "{}".into(),
+        parent_id: None,
+        weights: weights.to_vec(),
+        expected_sha256: None,
+        task_id: None,
+        lease_id: Some(lease_id.to_string()),
+    };
+    let l1 = step("lease", store.lease("w-a", &[], 30)).await.unwrap().unwrap();
+    let m1 = step("upload", store.insert_model_version(&new(b"first", &l1.lease_id)))
+        .await
+        .unwrap();
+    assert_eq!(m1.task_id, task.id);
+    step("reap", store.requeue_expired(now_ms() + 60_000)).await.unwrap();
+    let stale = step("stale", store.insert_model_version(&new(b"late", &l1.lease_id))).await;
+    assert!(matches!(stale, Err(StoreError::StaleLease { .. })), "{stale:?}");
+    let l2 = step("lease", store.lease("w-b", &[], 30)).await.unwrap().unwrap();
+    let m2 = step("upload", store.insert_model_version(&new(b"second", &l2.lease_id)))
+        .await
+        .unwrap();
+    assert_eq!(m2.id, m1.id);
+    assert_eq!(step("list", store.list_models(Some("T"))).await.unwrap().len(), 1);
+    let raw = sqlx::query(
+        "INSERT INTO model_versions (id, model_id, object, object_version, method, seed, hyperparameters_json, \
+         metrics_json, weights, sha256, size_bytes, task_id, created_ms) SELECT 'dup', model_id, object, \
+         object_version, method, seed, hyperparameters_json, metrics_json, weights, sha256, size_bytes, task_id, \
+         created_ms FROM model_versions WHERE id = ?",
+    )
+    .bind(&m1.id)
+    .execute(store.pool())
+    .await;
+    assert!(raw.is_err(), "a second model version of a task must be refused");
 }

@@ -293,6 +293,8 @@ fn episode_json(e: &pb::Episode) -> serde_json::Value {
         "rounds": parse(&e.rounds_json),
         "trajectory": trajectory,
         "created_unix_ms": e.created_unix_ms,
+        "attempt": e.attempt,
+        "index": e.index,
     })
 }
 
@@ -307,8 +309,14 @@ async fn watch(c: &Client, id: &str) -> Result<()> {
                 e.seq, m.epoch, m.success_rate, m.epsilon, m.loss, m.wall_time_s
             ),
             Some(Event::Episode(r)) => println!(
-                "#{} episode {}: success {} decisions {} path {:.3} m",
-                e.seq, r.episode_id, r.success, r.decisions, r.path_length
+                "#{} episode {} (index {}, attempt {}): success {} decisions {} path {:.3} m",
+                e.seq,
+                r.episode_id,
+                r.index.map_or("-".to_string(), |i| i.to_string()),
+                e.attempt,
+                r.success,
+                r.decisions,
+                r.path_length
             ),
             Some(Event::ProgressJson(j)) => println!("#{} {j}", e.seq),
             None => {}
@@ -355,6 +363,7 @@ pub fn tasks(a: TasksArgs) -> Result<()> {
                             epochs,
                             config_json,
                             parent_model: parent_model.unwrap_or_default(),
+                            config: None,
                         };
                         (c.submit_train(spec).await?, watch)
                     }

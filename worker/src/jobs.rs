@@ -181,6 +181,8 @@ pub(crate) fn episode_result(ep: &EvalEpisode, live: bool) -> pb::EpisodeResult 
         angle_path: ep.angle_path,
         sim_time_s: ep.sim_time_s,
         live,
+        // Set from the upload (the server sets it from the stored episode).
+        index: None,
     }
 }
 
@@ -387,7 +389,11 @@ fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Optio
     };
     // `eval::evaluate`, one episode at a time so each is reported.
     let mut episodes = Vec::with_capacity(config.episodes);
-    for (start, seed) in eval::starts(&exec, &config).map_err(|e| format!("{e}"))? {
+    for (index, (start, seed)) in eval::starts(&exec, &config)
+        .map_err(|e| format!("{e}"))?
+        .into_iter()
+        .enumerate()
+    {
         if job.cancelled() {
             return Err("cancelled".into());
         }
@@ -406,8 +412,11 @@ fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Optio
         v["tolerance"] = tolerance_json(exec.config());
         reasons::annotate(&mut v, &e);
         job.send(Msg::Episode {
+            // Its index: a re-leased evaluation's episodes replace the
+            // earlier attempt's, one per index.
             upload: pb::UploadEpisodeRequest {
                 episode_json: v.to_string(),
+                index: Some(index as u32),
                 ..Default::default()
             },
             result: episode_result(&ep, false),
@@ -510,7 +519,9 @@ mod tests {
             let mut uploads = Vec::new();
             while let Some(m) = rx.blocking_recv() {
                 if let Msg::Episode { upload, .. } = m {
-                    uploads.push(serde_json::from_str::<serde_json::Value>(&upload.episode_json).unwrap());
+                    let mut v = serde_json::from_str::<serde_json::Value>(&upload.episode_json).unwrap();
+                    v["upload_index"] = json!(upload.index);
+                    uploads.push(v);
                 }
             }
             let result: serde_json::Value = serde_json::from_str(&finish.result_json).unwrap();
@@ -518,6 +529,7 @@ mod tests {
         };
         let (uploads, result) = run(0.1);
         assert_eq!(uploads.len(), 1);
+        assert_eq!(uploads[0]["upload_index"], json!(0));
         assert_eq!(uploads[0]["tolerance"], json!({"position": 0.1, "angle": 0.5}));
         assert_eq!(result["tolerance"], json!({"position": 0.1, "angle": 0.5}));
         assert!(uploads[0]["end"].is_string());

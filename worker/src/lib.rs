@@ -24,17 +24,22 @@
 //!
 //! - **Train**: resumes from the task's server-side checkpoint when there is
 //!   one (a re-leased task after a worker died), else starts afresh; after
-//!   every epoch uploads a checkpoint and then reports the epoch's metrics;
-//!   at the end runs the final evaluation, uploads the model file and
-//!   completes with its model version (the loop is
+//!   every epoch uploads a checkpoint with the epoch's metrics (one call:
+//!   the server stores both in one transaction, so a resumed task never
+//!   reports an epoch twice); at the end runs the final evaluation, uploads
+//!   the model file and completes with its model version (the loop is
 //!   `switchpush_core::learn::train_loop`, as `switchpush train`'s). A
-//!   worker killed mid-training loses at most the epoch in progress.
+//!   worker killed mid-training loses at most the epoch in progress; a
+//!   task stores one model version, whichever attempt uploads it first.
 //! - **Evaluate**: downloads the model (or uses a `greedy`/`random`
 //!   baseline), runs the episodes with the task's goal tolerances, uploads
-//!   each one with its trajectory (coordinates rounded to 1e-6), its `end`
-//!   and `reason` ([`reasons`]) and reports an `EpisodeResult` event per
-//!   episode, and completes with the `switchpush eval --json` summary (and
-//!   the tolerances used) as `result_json`.
+//!   each one with its index in the task, its trajectory (coordinates
+//!   rounded to 1e-6), its `end` and `reason` ([`reasons`]) and reports an
+//!   `EpisodeResult` event per episode, and completes with the `switchpush
+//!   eval --json` summary (and the tolerances used) as `result_json`. A
+//!   re-leased evaluation runs every episode again (they are deterministic
+//!   given the seed): the server replaces the earlier attempt's episode at
+//!   each index, so the task ends with exactly its N episodes.
 //! - **Live episode**: one episode on a cell over zenoh
 //!   ([`live`]), with the task's goal tolerances; the uploaded episode
 //!   always carries its abort reason when it was aborted.
@@ -48,8 +53,9 @@
 //! reads a task needs (objects, model versions and files): a worker needs
 //! no client token.
 //!
-//! `config_json` of a train task is a `TrainConfig` (missing fields take
-//! their defaults) plus two worker keys: `eval_episodes` (episodes of the
+//! `config_json` of a train task (the server writes a typed
+//! `TrainSpec.config` there as JSON too) is a `TrainConfig` (missing fields
+//! take their defaults) plus two worker keys: `eval_episodes` (episodes of the
 //! final evaluation, 0 to 10 000, default [`WorkerConfig::eval_episodes`])
 //! and `eval_seed` (default 7, as `switchpush train`). It is parsed and
 //! bounded by `TrainConfig::from_task_json`, which the server also runs at

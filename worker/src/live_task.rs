@@ -108,6 +108,8 @@ async fn prepare_live(ctx: &Arc<Ctx>, task: &pb::Task, spec: &pb::LiveEpisodeSpe
                 live: true,
                 cell_id: cell_id.clone(),
                 abort_reason: abort_reason.clone().unwrap_or_default(),
+                // A live task's one episode.
+                index: Some(0),
                 ..Default::default()
             },
             result: episode_result(&ep, true),

@@ -16,7 +16,7 @@ use tokio::sync::{mpsc, watch};
 pub(crate) enum Msg {
     /// A progress note (`progress_json`).
     Progress(serde_json::Value),
-    /// An epoch ended: its checkpoint, then its metrics.
+    /// An epoch ended: its checkpoint and its metrics, uploaded together.
     Epoch {
         checkpoint: Vec<u8>,
         metrics: pb::EpochMetrics,
@@ -123,22 +123,23 @@ pub(crate) async fn supervise(
                             ..Default::default()
                         }],
                     }).await.map(|_| ()),
-                    Msg::Epoch { checkpoint, metrics } => {
-                        let epoch = metrics.epoch;
-                        match w.upload_checkpoint(pb::UploadCheckpointRequest { lease_id: lease(), epoch, data: checkpoint }).await {
-                            Ok(_) => w.report_progress(pb::ReportProgressRequest {
-                                lease_id: lease(),
-                                events: vec![pb::TaskEvent {
-                                    event: Some(pb::task_event::Event::Epoch(metrics)),
-                                    ..Default::default()
-                                }],
-                            }).await.map(|_| ()),
-                            Err(e) => Err(e),
-                        }
-                    }
+                    // The checkpoint and its epoch's event in one call (one
+                    // transaction): a worker dying between the two can
+                    // neither lose the event nor have it repeated by the
+                    // attempt that resumes from the checkpoint.
+                    Msg::Epoch { checkpoint, metrics } => w
+                        .upload_checkpoint(pb::UploadCheckpointRequest {
+                            lease_id: lease(),
+                            epoch: metrics.epoch,
+                            data: checkpoint,
+                            metrics: Some(metrics),
+                        })
+                        .await
+                        .map(|_| ()),
                     Msg::Episode { mut upload, mut result } => {
                         upload.lease_id = lease();
                         result.live = upload.live;
+                        result.index = upload.index;
                         match w.upload_episode(upload).await {
                             Ok(r) => {
                                 result.episode_id = r.into_inner().episode_id;

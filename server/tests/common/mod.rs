@@ -117,6 +117,27 @@ pub fn bearer(t: &str) -> Bearer {
     Bearer(Some(t.to_string()))
 }
 
+/// Leases a task of `kind` for `worker_id` (30 s) through the worker API.
+pub async fn lease_one(
+    worker: &mut switchpush_proto::v1::worker_service_client::WorkerServiceClient<
+        tonic::service::interceptor::InterceptedService<Channel, Bearer>,
+    >,
+    worker_id: &str,
+    kind: switchpush_proto::v1::TaskKind,
+) -> switchpush_proto::v1::LeaseTaskResponse {
+    step(
+        "lease",
+        worker.lease_task(switchpush_proto::v1::LeaseTaskRequest {
+            worker_id: worker_id.into(),
+            kinds: vec![kind as i32],
+            lease_seconds: 30,
+        }),
+    )
+    .await
+    .expect("lease")
+    .into_inner()
+}
+
 /// A model file for `object` as `switchpush train` would write it (an
 /// untrained network: enough for storage and planning).
 pub fn model_file(object: &str, seed: u64) -> Vec<u8> {
@@ -124,6 +145,36 @@ pub fn model_file(object: &str, seed: u64) -> Vec<u8> {
     let trainer = Trainer::new(object, ExecConfig::default(), TrainConfig::default(), seed).expect("trainer");
     let file = trainer.model_file(None).expect("model file");
     serde_json::to_vec_pretty(&file).expect("json")
+}
+
+type Body = http_body_util::Full<bytes_alias::Bytes>;
+
+/// An HTTP/1 client.
+fn client() -> hyper_util::client::legacy::Client<hyper_util::client::legacy::connect::HttpConnector, Body> {
+    hyper_util::client::legacy::Client::builder(hyper_util::rt::TokioExecutor::new()).build_http()
+}
+
+/// A request to the server at `addr` with a bearer token (if any), extra
+/// headers and a body.
+fn request(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    token: Option<&str>,
+    headers: &[(&str, &str)],
+    body: Vec<u8>,
+) -> Result<axum::http::Request<Body>, String> {
+    let mut b = axum::http::Request::builder()
+        .method(method)
+        .uri(format!("http://{addr}{path}"));
+    if let Some(t) = token {
+        b = b.header("authorization", format!("Bearer {t}"));
+    }
+    for (k, v) in headers {
+        b = b.header(*k, *v);
+    }
+    b.body(Body::new(bytes_alias::Bytes::from(body)))
+        .map_err(|e| e.to_string())
 }
 
 /// A tiny HTTP/1 client: (status, body).
@@ -134,46 +185,106 @@ pub async fn http(
     token: Option<&str>,
     body: Option<serde_json::Value>,
 ) -> Result<(u16, Vec<u8>), String> {
-    use http_body_util::{BodyExt, Full};
-    use hyper_util::client::legacy::Client;
-    use hyper_util::rt::TokioExecutor;
-    let client: Client<_, Full<bytes_alias::Bytes>> = Client::builder(TokioExecutor::new()).build_http();
-    let mut b = axum::http::Request::builder()
-        .method(method)
-        .uri(format!("http://{addr}{path}"));
-    if let Some(t) = token {
-        b = b.header("authorization", format!("Bearer {t}"));
-    }
-    let data = match body {
-        Some(v) => {
-            b = b.header("content-type", "application/json");
-            serde_json::to_vec(&v).unwrap()
-        }
-        None => Vec::new(),
+    use http_body_util::BodyExt;
+    let (headers, data): (&[(&str, &str)], _) = match body {
+        Some(v) => (&[("content-type", "application/json")], serde_json::to_vec(&v).unwrap()),
+        None => (&[], Vec::new()),
     };
-    let req = b
-        .body(Full::new(bytes_alias::Bytes::from(data)))
-        .map_err(|e| e.to_string())?;
-    let resp = client.request(req).await.map_err(|e| e.to_string())?;
+    let req = request(addr, method, path, token, headers, data)?;
+    let resp = client().request(req).await.map_err(|e| e.to_string())?;
     let status = resp.status().as_u16();
     let bytes = resp.into_body().collect().await.map_err(|e| e.to_string())?.to_bytes();
     Ok((status, bytes.to_vec()))
 }
 
+/// A request with a raw body and extra headers: (status, response
+/// headers, body); panics on transport errors.
+pub async fn http_raw(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    token: Option<&str>,
+    headers: &[(&str, &str)],
+    body: &[u8],
+) -> (u16, axum::http::HeaderMap, Vec<u8>) {
+    use http_body_util::BodyExt;
+    let req = request(addr, method, path, token, headers, body.to_vec()).expect("a request");
+    step(path, async {
+        let resp = client().request(req).await.expect("http");
+        let status = resp.status().as_u16();
+        let headers = resp.headers().clone();
+        let bytes = resp.into_body().collect().await.expect("body").to_bytes();
+        (status, headers, bytes.to_vec())
+    })
+    .await
+}
+
+/// One server-sent event: its `id`, `event` and `data` lines.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SseMessage {
+    pub id: String,
+    pub event: String,
+    pub data: String,
+}
+
+/// Opens a server-sent event stream with `GET path` (`Accept:
+/// text/event-stream`, plus `headers`): its status and content type, and
+/// the messages as they arrive (keep-alive comments skipped); the channel
+/// closes when the stream ends.
+pub async fn sse(
+    addr: SocketAddr,
+    path: &str,
+    token: Option<&str>,
+    headers: &[(&str, &str)],
+) -> (u16, String, tokio::sync::mpsc::Receiver<SseMessage>) {
+    use http_body_util::BodyExt;
+    let mut all = vec![("accept", "text/event-stream")];
+    all.extend_from_slice(headers);
+    let req = request(addr, "GET", path, token, &all, Vec::new()).expect("a request");
+    let resp = step(path, client().request(req)).await.expect("http");
+    let status = resp.status().as_u16();
+    let content_type = resp
+        .headers()
+        .get("content-type")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_string();
+    let (tx, rx) = tokio::sync::mpsc::channel(256);
+    let mut body = resp.into_body();
+    tokio::spawn(async move {
+        let mut buf = String::new();
+        while let Some(frame) = body.frame().await {
+            let Ok(frame) = frame else { return };
+            let Some(data) = frame.data_ref() else { continue };
+            buf.push_str(&String::from_utf8_lossy(data));
+            while let Some(end) = buf.find("\n\n") {
+                let block: String = buf.drain(..end + 2).collect();
+                let mut m = SseMessage::default();
+                for line in block.lines() {
+                    if let Some(v) = line.strip_prefix("id:") {
+                        m.id = v.trim().to_string();
+                    } else if let Some(v) = line.strip_prefix("event:") {
+                        m.event = v.trim().to_string();
+                    } else if let Some(v) = line.strip_prefix("data:") {
+                        m.data.push_str(v.trim_start());
+                    }
+                }
+                if m == SseMessage::default() {
+                    continue;
+                }
+                if tx.send(m).await.is_err() {
+                    return;
+                }
+            }
+        }
+    });
+    (status, content_type, rx)
+}
+
 /// A GET's status and response headers; panics on transport errors.
 pub async fn get_headers(addr: SocketAddr, path: &str, token: Option<&str>) -> (u16, axum::http::HeaderMap) {
-    use http_body_util::Full;
-    use hyper_util::client::legacy::Client;
-    use hyper_util::rt::TokioExecutor;
-    let client: Client<_, Full<bytes_alias::Bytes>> = Client::builder(TokioExecutor::new()).build_http();
-    let mut b = axum::http::Request::builder()
-        .method("GET")
-        .uri(format!("http://{addr}{path}"));
-    if let Some(t) = token {
-        b = b.header("authorization", format!("Bearer {t}"));
-    }
-    let req = b.body(Full::new(bytes_alias::Bytes::new())).expect("a request");
-    let resp = step(path, async { client.request(req).await.map_err(|e| e.to_string()) })
+    let req = request(addr, "GET", path, token, &[], Vec::new()).expect("a request");
+    let resp = step(path, async { client().request(req).await.map_err(|e| e.to_string()) })
         .await
         .expect("http");
     (resp.status().as_u16(), resp.headers().clone())

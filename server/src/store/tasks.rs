@@ -1,0 +1,591 @@
+//! The task queue: submit (idempotent with a key), read and list, cancel,
+//! lease, heartbeat, progress, complete (exactly once) and the reaper that
+//! returns lapsed leases to the queue or quarantines a task.
+
+use super::{Result, Store, StoreError, Tx, corrupt, decode_token, encode_token, new_id, now_ms, page_size_or_default};
+use crate::error::echo;
+use crate::types::*;
+use sqlx::Row;
+use sqlx::sqlite::SqliteRow;
+
+/// A task's lease as a heartbeat sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeartbeatInfo {
+    pub cancel_requested: bool,
+    pub expires_unix_ms: i64,
+}
+
+const TASK_COLUMNS: &str = "id, kind, state, spec_json, attempts, worker_id, error, cancel_requested, model_version, \
+                            result_json, created_ms, updated_ms";
+
+fn task_from_row(row: &SqliteRow) -> Result<Task> {
+    let spec_json: String = row.try_get("spec_json")?;
+    let spec: TaskSpec = serde_json::from_str(&spec_json).map_err(|e| corrupt("task spec", e))?;
+    let mut task = Task {
+        id: row.try_get("id")?,
+        kind: TaskKind::from_db(&row.try_get::<String, _>("kind")?),
+        state: TaskState::from_db(&row.try_get::<String, _>("state")?),
+        train: None,
+        evaluate: None,
+        live_episode: None,
+        attempts: row.try_get::<i64, _>("attempts")? as u32,
+        worker_id: row.try_get::<Option<String>, _>("worker_id")?.unwrap_or_default(),
+        error: row.try_get("error")?,
+        cancel_requested: row.try_get::<i64, _>("cancel_requested")? != 0,
+        model_version: row.try_get::<Option<String>, _>("model_version")?.unwrap_or_default(),
+        result_json: row.try_get("result_json")?,
+        created_unix_ms: row.try_get("created_ms")?,
+        updated_unix_ms: row.try_get("updated_ms")?,
+    };
+    task.set_spec(spec);
+    Ok(task)
+}
+
+impl Store {
+    pub(super) async fn task_in(tx: &mut Tx<'_>, id: &str) -> Result<Option<Task>> {
+        let row = sqlx::query(&format!("SELECT {TASK_COLUMNS} FROM tasks WHERE id = ?"))
+            .bind(id)
+            .fetch_optional(&mut **tx)
+            .await?;
+        row.as_ref().map(task_from_row).transpose()
+    }
+
+    /// Queues a task with a normalised spec (object version resolved). With
+    /// an idempotency key already used for the same spec, returns that task
+    /// (and `false`); for another spec, a conflict.
+    pub async fn submit(&self, spec: &TaskSpec, idempotency_key: Option<&str>) -> Result<(Task, bool)> {
+        let (object, object_version) = spec.object();
+        if object_version == 0 {
+            return Err(StoreError::Invalid {
+                field: "object_version",
+                message: "must be resolved before submission".into(),
+            });
+        }
+        let spec_json = serde_json::to_string(spec).map_err(|e| corrupt("task spec", e))?;
+        let (_g, mut tx) = self.begin().await?;
+        if let Some(key) = idempotency_key {
+            let row = sqlx::query(&format!("SELECT {TASK_COLUMNS} FROM tasks WHERE idempotency_key = ?"))
+                .bind(key)
+                .fetch_optional(&mut *tx)
+                .await?;
+            if let Some(row) = row {
+                let task = task_from_row(&row)?;
+                if task.spec().as_ref() != Some(spec) {
+                    return Err(StoreError::Conflict {
+                        field: "idempotency_key",
+                        message: format!("{key:?} was already used for task {} with a different spec", task.id),
+                    });
+                }
+                return Ok((task, false));
+            }
+        }
+        let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM object_versions WHERE name = ? AND version = ?")
+            .bind(object)
+            .bind(object_version as i64)
+            .fetch_optional(&mut *tx)
+            .await?;
+        if exists.is_none() {
+            return Err(StoreError::NotFound {
+                field: "object",
+                what: format!("object {} version {object_version}", echo(object)),
+            });
+        }
+        let id = new_id();
+        let now = now_ms();
+        sqlx::query(
+            "INSERT INTO tasks (id, kind, state, spec_json, object, object_version, idempotency_key, created_ms, \
+             updated_ms) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
+        )
+        .bind(&id)
+        .bind(spec.kind().as_db())
+        .bind(&spec_json)
+        .bind(object)
+        .bind(object_version as i64)
+        .bind(idempotency_key)
+        .bind(now)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        self.append_event(&mut tx, &id, now, &EventBody::State(TaskState::Queued))
+            .await?;
+        let task = Self::task_in(&mut tx, &id).await?.ok_or_else(|| StoreError::NotFound {
+            field: "id",
+            what: format!("task {id:?}"),
+        })?;
+        tx.commit().await?;
+        self.notify(&id);
+        Ok((task, true))
+    }
+
+    /// A task by id.
+    pub async fn task(&self, id: &str) -> Result<Task> {
+        let row = sqlx::query(&format!("SELECT {TASK_COLUMNS} FROM tasks WHERE id = ?"))
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        match row {
+            Some(r) => task_from_row(&r),
+            None => Err(StoreError::NotFound {
+                field: "id",
+                what: format!("task {}", echo(id)),
+            }),
+        }
+    }
+
+    /// Tasks newest first, filtered by state and kind (`Unspecified`: any),
+    /// `page_size` 1..=1000 (50 when 0), continuing after `page_token`.
+    pub async fn list_tasks(
+        &self,
+        state: TaskState,
+        kind: TaskKind,
+        page_size: u32,
+        page_token: &str,
+    ) -> Result<TaskPage> {
+        let size = page_size_or_default(page_size)?;
+        let after = if page_token.is_empty() {
+            None
+        } else {
+            Some(decode_token(page_token)?)
+        };
+        let mut sql = format!("SELECT {TASK_COLUMNS} FROM tasks WHERE 1 = 1");
+        if state != TaskState::Unspecified {
+            sql.push_str(" AND state = ?");
+        }
+        if kind != TaskKind::Unspecified {
+            sql.push_str(" AND kind = ?");
+        }
+        if after.is_some() {
+            sql.push_str(" AND (created_ms < ? OR (created_ms = ? AND id < ?))");
+        }
+        sql.push_str(" ORDER BY created_ms DESC, id DESC LIMIT ?");
+        let mut q = sqlx::query(&sql);
+        if state != TaskState::Unspecified {
+            q = q.bind(state.as_db());
+        }
+        if kind != TaskKind::Unspecified {
+            q = q.bind(kind.as_db());
+        }
+        if let Some((ms, id)) = &after {
+            q = q.bind(*ms).bind(*ms).bind(id.clone());
+        }
+        let rows = q.bind(size as i64 + 1).fetch_all(&self.pool).await?;
+        let mut tasks = rows.iter().map(task_from_row).collect::<Result<Vec<_>>>()?;
+        let next_page_token = if tasks.len() > size as usize {
+            tasks.truncate(size as usize);
+            tasks
+                .last()
+                .map(|t| encode_token(t.created_unix_ms, &t.id))
+                .unwrap_or_default()
+        } else {
+            String::new()
+        };
+        Ok(TaskPage { tasks, next_page_token })
+    }
+
+    /// Cancels a task: a queued one at once; a leased or running one gets
+    /// `cancel_requested`, seen by its worker on the next heartbeat. A
+    /// finished task is returned unchanged.
+    pub async fn cancel(&self, id: &str) -> Result<Task> {
+        let (_g, mut tx) = self.begin().await?;
+        let task = Self::task_in(&mut tx, id).await?.ok_or_else(|| StoreError::NotFound {
+            field: "id",
+            what: format!("task {}", echo(id)),
+        })?;
+        let now = now_ms();
+        match task.state {
+            TaskState::Queued => {
+                sqlx::query("UPDATE tasks SET state = 'cancelled', cancel_requested = 1, updated_ms = ? WHERE id = ?")
+                    .bind(now)
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await?;
+                self.append_event(&mut tx, id, now, &EventBody::State(TaskState::Cancelled))
+                    .await?;
+            }
+            TaskState::Leased | TaskState::Running if !task.cancel_requested => {
+                sqlx::query("UPDATE tasks SET cancel_requested = 1, updated_ms = ? WHERE id = ?")
+                    .bind(now)
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await?;
+                let body = EventBody::ProgressJson(r#"{"cancel_requested":true}"#.into());
+                self.append_event(&mut tx, id, now, &body).await?;
+            }
+            _ => return Ok(task),
+        }
+        let task = Self::task_in(&mut tx, id).await?.ok_or_else(|| StoreError::NotFound {
+            field: "id",
+            what: format!("task {}", echo(id)),
+        })?;
+        tx.commit().await?;
+        self.notify(id);
+        Ok(task)
+    }
+
+    /// Leases the oldest queued task of `kinds` (any kind when empty) to
+    /// `worker` for `lease_seconds`; `None` when nothing is queued.
+    pub async fn lease(&self, worker: &str, kinds: &[TaskKind], lease_seconds: u32) -> Result<Option<Lease>> {
+        if worker.is_empty() || worker.len() > 128 {
+            return Err(StoreError::Invalid {
+                field: "worker_id",
+                message: format!("must be 1 to 128 characters, got {} characters", worker.len()),
+            });
+        }
+        if lease_seconds == 0 || lease_seconds > 3600 {
+            return Err(StoreError::Invalid {
+                field: "lease_seconds",
+                message: format!("must be 1 to 3600, got {lease_seconds}"),
+            });
+        }
+        let kinds: Vec<TaskKind> = if kinds.iter().all(|k| *k == TaskKind::Unspecified) {
+            TaskKind::ALL.to_vec()
+        } else {
+            kinds.iter().copied().filter(|k| *k != TaskKind::Unspecified).collect()
+        };
+        let (_g, mut tx) = self.begin().await?;
+        let now = now_ms();
+        Self::touch_worker(&mut tx, worker, now).await?;
+        let lease_id = new_id();
+        let expires = now + lease_seconds as i64 * 1000;
+        let placeholders = vec!["?"; kinds.len()].join(", ");
+        let sql = format!(
+            "UPDATE tasks SET state = 'leased', lease_id = ?, lease_expires_ms = ?, worker_id = ?, \
+             attempts = attempts + 1, updated_ms = ? WHERE id = (SELECT id FROM tasks WHERE state = 'queued' \
+             AND kind IN ({placeholders}) ORDER BY created_ms, id LIMIT 1) RETURNING {TASK_COLUMNS}"
+        );
+        let mut q = sqlx::query(&sql).bind(&lease_id).bind(expires).bind(worker).bind(now);
+        for k in &kinds {
+            q = q.bind(k.as_db());
+        }
+        let Some(row) = q.fetch_optional(&mut *tx).await? else {
+            tx.commit().await?;
+            return Ok(None);
+        };
+        let task = task_from_row(&row)?;
+        sqlx::query("INSERT INTO leases (id, task_id, worker_id, lease_seconds, created_ms) VALUES (?, ?, ?, ?, ?)")
+            .bind(&lease_id)
+            .bind(&task.id)
+            .bind(worker)
+            .bind(lease_seconds as i64)
+            .bind(now)
+            .execute(&mut *tx)
+            .await?;
+        self.append_event(&mut tx, &task.id, now, &EventBody::State(TaskState::Leased))
+            .await?;
+        tx.commit().await?;
+        self.notify(&task.id);
+        Ok(Some(Lease {
+            task,
+            lease_id,
+            expires_unix_ms: expires,
+        }))
+    }
+
+    /// The task a lease currently holds with the lease's length (s) and
+    /// expiry (Unix ms; none once the task is final), or why it holds none.
+    pub(super) async fn leased_task(tx: &mut Tx<'_>, lease_id: &str) -> Result<(Task, i64, Option<i64>)> {
+        if lease_id.is_empty() {
+            return Err(StoreError::Invalid {
+                field: "lease_id",
+                message: "required".into(),
+            });
+        }
+        let row = sqlx::query(&format!(
+            "SELECT {TASK_COLUMNS}, lease_expires_ms FROM tasks WHERE lease_id = ?"
+        ))
+        .bind(lease_id)
+        .fetch_optional(&mut **tx)
+        .await?;
+        if let Some(row) = row {
+            let task = task_from_row(&row)?;
+            let expires: Option<i64> = row.try_get("lease_expires_ms")?;
+            let secs: i64 = sqlx::query_scalar("SELECT lease_seconds FROM leases WHERE id = ?")
+                .bind(lease_id)
+                .fetch_optional(&mut **tx)
+                .await?
+                .unwrap_or(30);
+            return Ok((task, secs, expires));
+        }
+        let task_id: Option<String> = sqlx::query_scalar("SELECT task_id FROM leases WHERE id = ?")
+            .bind(lease_id)
+            .fetch_optional(&mut **tx)
+            .await?;
+        match task_id {
+            Some(task_id) => Err(StoreError::StaleLease {
+                lease_id: lease_id.to_string(),
+                task_id,
+            }),
+            None => Err(StoreError::NotFound {
+                field: "lease_id",
+                what: format!("lease {}", echo(lease_id)),
+            }),
+        }
+    }
+
+    /// A lease's task, which must still be in progress, and the lease's
+    /// length (s). A lease past its expiry holds nothing, whether or not the
+    /// reaper has re-queued its task yet: two attempts of a task never
+    /// write at the same time.
+    pub(super) async fn active_lease(tx: &mut Tx<'_>, lease_id: &str) -> Result<(Task, i64)> {
+        let (task, secs, expires) = Self::leased_task(tx, lease_id).await?;
+        if task.state.is_final() {
+            return Err(StoreError::FailedPrecondition {
+                field: "lease_id",
+                message: format!("task {} is already {:?}", task.id, task.state),
+            });
+        }
+        unexpired(lease_id, &task, expires, now_ms())?;
+        Ok((task, secs))
+    }
+
+    /// Extends a lease by its length; reports whether the task was cancelled.
+    pub async fn heartbeat(&self, lease_id: &str) -> Result<HeartbeatInfo> {
+        let (_g, mut tx) = self.begin().await?;
+        let (task, secs) = Self::active_lease(&mut tx, lease_id).await?;
+        let now = now_ms();
+        let expires = now + secs * 1000;
+        sqlx::query("UPDATE tasks SET lease_expires_ms = ? WHERE id = ?")
+            .bind(expires)
+            .bind(&task.id)
+            .execute(&mut *tx)
+            .await?;
+        if !task.worker_id.is_empty() {
+            Self::touch_worker(&mut tx, &task.worker_id, now).await?;
+        }
+        tx.commit().await?;
+        Ok(HeartbeatInfo {
+            cancel_requested: task.cancel_requested,
+            expires_unix_ms: expires,
+        })
+    }
+
+    /// The task a lease holds (still in progress).
+    pub async fn lease_task(&self, lease_id: &str) -> Result<Task> {
+        let mut tx = self.pool.begin().await?;
+        let (task, _) = Self::active_lease(&mut tx, lease_id).await?;
+        tx.commit().await?;
+        Ok(task)
+    }
+
+    /// Appends a worker's events. A `State(Running)` event moves a leased
+    /// task to RUNNING; other states are refused (use [`Store::complete`]).
+    ///
+    /// What a re-leased task repeats is not appended again, and an episode
+    /// event must name an episode of this attempt ([`Store::worker_event`]).
+    /// Returns the appended events' numbers.
+    pub async fn report_progress(&self, lease_id: &str, events: &[EventBody]) -> Result<Vec<u64>> {
+        for (i, e) in events.iter().enumerate() {
+            if let EventBody::State(s) = e
+                && *s != TaskState::Running
+            {
+                return Err(StoreError::Invalid {
+                    field: "events.state",
+                    message: format!(
+                        "events[{i}]: a worker may only report TASK_STATE_RUNNING, got {s:?}; complete the task instead"
+                    ),
+                });
+            }
+            if let EventBody::ProgressJson(j) = e
+                && serde_json::from_str::<serde_json::Value>(j).is_err()
+            {
+                return Err(StoreError::Invalid {
+                    field: "events.progress_json",
+                    message: format!("events[{i}]: not valid JSON"),
+                });
+            }
+        }
+        let (_g, mut tx) = self.begin().await?;
+        let (task, _) = Self::active_lease(&mut tx, lease_id).await?;
+        let now = now_ms();
+        let mut seqs = Vec::with_capacity(events.len());
+        for e in events {
+            if let EventBody::State(TaskState::Running) = e {
+                if task.state == TaskState::Running {
+                    continue;
+                }
+                sqlx::query("UPDATE tasks SET state = 'running', updated_ms = ? WHERE id = ? AND state = 'leased'")
+                    .bind(now)
+                    .bind(&task.id)
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            let field = match e {
+                EventBody::Episode(_) => "events.episode",
+                _ => "events",
+            };
+            let Some(e) = Self::worker_event(&mut tx, &task, field, e).await? else {
+                continue;
+            };
+            seqs.push(self.append_event(&mut tx, &task.id, now, &e).await?);
+        }
+        tx.commit().await?;
+        self.notify(&task.id);
+        Ok(seqs)
+    }
+
+    /// Records a task's outcome, exactly once: a retry with the same lease
+    /// returns the recorded task; a stale or lapsed lease is rejected. A
+    /// success of an evaluation or a live episode without every episode
+    /// index stored is recorded as a failure saying which are missing
+    /// ([`Store::missing_episodes`]).
+    pub async fn complete(&self, lease_id: &str, outcome: &Outcome) -> Result<Task> {
+        let (_g, mut tx) = self.begin().await?;
+        let (task, _, expires) = Self::leased_task(&mut tx, lease_id).await?;
+        if task.state.is_final() {
+            return Ok(task);
+        }
+        unexpired(lease_id, &task, expires, now_ms())?;
+        let incomplete = if outcome.success && !outcome.cancelled {
+            Self::missing_episodes(&mut tx, &task).await?
+        } else {
+            None
+        };
+        let state = if outcome.cancelled {
+            TaskState::Cancelled
+        } else if outcome.success {
+            TaskState::Succeeded
+        } else {
+            TaskState::Failed
+        };
+        if !outcome.result_json.is_empty() && serde_json::from_str::<serde_json::Value>(&outcome.result_json).is_err() {
+            return Err(StoreError::Invalid {
+                field: "result_json",
+                message: "not valid JSON".into(),
+            });
+        }
+        let model = if outcome.model_version.is_empty() {
+            None
+        } else {
+            let owner: Option<Option<String>> = sqlx::query_scalar("SELECT task_id FROM model_versions WHERE id = ?")
+                .bind(&outcome.model_version)
+                .fetch_optional(&mut *tx)
+                .await?;
+            match owner {
+                None => {
+                    return Err(StoreError::NotFound {
+                        field: "model_version",
+                        what: format!("model version {}", echo(&outcome.model_version)),
+                    });
+                }
+                Some(owner) if owner.as_deref() != Some(task.id.as_str()) => {
+                    return Err(StoreError::Invalid {
+                        field: "model_version",
+                        message: format!(
+                            "model version {} was not uploaded by task {}",
+                            echo(&outcome.model_version),
+                            task.id
+                        ),
+                    });
+                }
+                Some(_) => Some(outcome.model_version.clone()),
+            }
+        };
+        let (state, error) = match incomplete {
+            Some(why) => {
+                tracing::warn!(task = %task.id, attempt = task.attempts, "{why}");
+                (TaskState::Failed, why)
+            }
+            None if state == TaskState::Failed && outcome.error.is_empty() => {
+                (state, "the worker reported failure without a message".to_string())
+            }
+            None => (state, outcome.error.clone()),
+        };
+        let now = now_ms();
+        sqlx::query(
+            "UPDATE tasks SET state = ?, error = ?, result_json = ?, model_version = ?, lease_expires_ms = NULL, \
+             updated_ms = ? WHERE id = ?",
+        )
+        .bind(state.as_db())
+        .bind(&error)
+        .bind(&outcome.result_json)
+        .bind(model)
+        .bind(now)
+        .bind(&task.id)
+        .execute(&mut *tx)
+        .await?;
+        self.append_event(&mut tx, &task.id, now, &EventBody::State(state))
+            .await?;
+        let task = Self::task_in(&mut tx, &task.id)
+            .await?
+            .ok_or_else(|| StoreError::NotFound {
+                field: "id",
+                what: format!("task {:?}", task.id),
+            })?;
+        tx.commit().await?;
+        self.notify(&task.id);
+        Ok(task)
+    }
+
+    /// Returns every lease that expired before `now` (Unix ms) to the queue,
+    /// cancels those whose cancellation was requested, and quarantines
+    /// (fails, for good, saying why) a task whose `max_attempts` leases all
+    /// ended without a result — a task whose job kills its worker (or the
+    /// server with an embedded worker) every time it runs is not retried
+    /// forever. Returns the affected task ids.
+    pub async fn requeue_expired(&self, now: i64) -> Result<Vec<String>> {
+        let (_g, mut tx) = self.begin().await?;
+        let rows = sqlx::query(
+            "SELECT id, attempts, cancel_requested, worker_id FROM tasks WHERE lease_id IS NOT NULL \
+             AND state IN ('leased', 'running') AND lease_expires_ms < ?",
+        )
+        .bind(now)
+        .fetch_all(&mut *tx)
+        .await?;
+        let mut ids = Vec::new();
+        for row in rows {
+            let id: String = row.try_get("id")?;
+            let attempts: i64 = row.try_get("attempts")?;
+            let cancel: i64 = row.try_get("cancel_requested")?;
+            let worker: Option<String> = row.try_get("worker_id")?;
+            let (state, error) = if cancel != 0 {
+                (TaskState::Cancelled, String::new())
+            } else if attempts >= self.options.max_attempts as i64 {
+                (
+                    TaskState::Failed,
+                    format!(
+                        "quarantined after {attempts} attempts that ended without a result (max_attempts = {}): \
+                         each time the worker died, was stopped or lost its lease before completing the task \
+                         (the last attempt ran on worker {:?}); the task is not retried again",
+                        self.options.max_attempts,
+                        worker.unwrap_or_default()
+                    ),
+                )
+            } else {
+                (TaskState::Queued, String::new())
+            };
+            if state == TaskState::Failed {
+                tracing::warn!(task = %id, attempts, "{error}");
+            }
+            sqlx::query(
+                "UPDATE tasks SET state = ?, error = ?, lease_id = NULL, lease_expires_ms = NULL, updated_ms = ? \
+                 WHERE id = ?",
+            )
+            .bind(state.as_db())
+            .bind(&error)
+            .bind(now)
+            .bind(&id)
+            .execute(&mut *tx)
+            .await?;
+            self.append_event(&mut tx, &id, now, &EventBody::State(state)).await?;
+            ids.push(id);
+        }
+        tx.commit().await?;
+        for id in &ids {
+            self.notify(id);
+        }
+        Ok(ids)
+    }
+}
+
+/// `Ok` while a lease held at `now` (Unix ms) has not passed its expiry
+/// (`None`: no expiry, a final task's).
+fn unexpired(lease_id: &str, task: &Task, expires: Option<i64>, now: i64) -> Result<()> {
+    match expires {
+        Some(e) if e < now => Err(StoreError::LapsedLease {
+            lease_id: lease_id.to_string(),
+            task_id: task.id.clone(),
+            ago_ms: now - e,
+        }),
+        _ => Ok(()),
+    }
+}
