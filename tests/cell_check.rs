@@ -4,37 +4,12 @@
 //! its last line says how many checks failed. Loopback, multicast off, every
 //! process waited for with a deadline.
 
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+mod common;
+
+use common::{Killed, cell_check_passes, run};
+use std::process::{Command, Stdio};
+use std::time::Duration;
 use switchpush_gateway_sim::free_loopback_endpoint;
-
-struct Killed(Child);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// Runs the CLI, killing it after `limit`.
-fn run(args: &[&str], limit: Duration) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_switchpush"))
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let end = Instant::now() + limit;
-    while child.try_wait().unwrap().is_none() {
-        if Instant::now() > end {
-            let _ = child.kill();
-            panic!("{args:?}: still running after {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
-}
 
 #[test]
 fn cell_check_passes_on_cell_sim_and_fails_on_a_missing_cell() {
@@ -62,14 +37,12 @@ fn cell_check_passes_on_cell_sim_and_fails_on_a_missing_cell() {
             .spawn()
             .unwrap(),
     );
-    let out = run(
+    let v = cell_check_passes(
         &[
-            "cell-check",
             "--cell",
             "cc1",
             "--zenoh-connect",
             &ep,
-            "--json",
             "--connect-timeout-ms",
             "10000",
             "--rate-window-ms",
@@ -77,14 +50,6 @@ fn cell_check_passes_on_cell_sim_and_fails_on_a_missing_cell() {
         ],
         Duration::from_secs(90),
     );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
-    assert_eq!(v["failed"], 0, "{v}");
     let checks = v["checks"].as_array().unwrap();
     assert_eq!(checks.len(), switchpush_cell::CHECKS.len());
     let outcome = |name: &str| checks.iter().find(|c| c["name"] == name).unwrap()["outcome"].clone();

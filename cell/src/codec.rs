@@ -3,7 +3,7 @@
 //! naming the message and the field; receivers drop it and never act on it.
 
 use crate::msg::{
-    CellDescription, CellReset, CellStatus, CommandMode, HaltCause, Heartbeat, MocapSample, PusherCommand,
+    CellClaim, CellDescription, CellReset, CellStatus, CommandMode, HaltCause, Heartbeat, MocapSample, PusherCommand,
     PusherHeight, PusherState, Workspace,
 };
 use prost::Message;
@@ -168,13 +168,49 @@ impl Validate for CellDescription {
         positive(N, "max_speed", self.max_speed)?;
         positive(N, "command_timeout_s", self.command_timeout_s)?;
         positive(N, "heartbeat_period_s", self.heartbeat_period_s)?;
+        if !(self.claim_ttl_s.is_finite() && (0.0..=MAX_CLAIM_TTL_S).contains(&self.claim_ttl_s)) {
+            return Err(CellError::invalid(
+                "CellDescription.claim_ttl_s",
+                format!(
+                    "must be 0 (no claims) or a finite number of seconds up to {MAX_CLAIM_TTL_S}, got {}",
+                    self.claim_ttl_s
+                ),
+            ));
+        }
         Ok(())
     }
 }
 
+/// The longest claim a cell may advertise (s).
+pub const MAX_CLAIM_TTL_S: f64 = 3600.0;
+
+/// The longest `controller` string of a [`CellClaim`].
+pub const MAX_CONTROLLER_LEN: usize = 128;
+
 impl Validate for Heartbeat {
     const NAME: &'static str = "Heartbeat";
     fn validate(&self) -> Result<(), CellError> {
+        finite(Self::NAME, "stamp", self.stamp)?;
+        if !(self.claim_remaining_s.is_finite() && self.claim_remaining_s >= 0.0) {
+            return Err(CellError::invalid(
+                "Heartbeat.claim_remaining_s",
+                format!("must be a finite number >= 0, got {}", self.claim_remaining_s),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Validate for CellClaim {
+    const NAME: &'static str = "CellClaim";
+    fn validate(&self) -> Result<(), CellError> {
+        let n = self.controller.chars().count();
+        if n == 0 || n > MAX_CONTROLLER_LEN {
+            return Err(CellError::invalid(
+                "CellClaim.controller",
+                format!("must be 1 to {MAX_CONTROLLER_LEN} characters, got {n}"),
+            ));
+        }
         finite(Self::NAME, "stamp", self.stamp)
     }
 }
@@ -316,7 +352,46 @@ mod tests {
             object: "T".into(),
             simulated: true,
             heartbeat_period_s: 0.02,
+            claim_ttl_s: 2.0,
         }
+    }
+
+    #[test]
+    fn claims_are_validated() {
+        let mut d = description();
+        d.claim_ttl_s = -1.0;
+        assert!(
+            d.validate()
+                .unwrap_err()
+                .to_string()
+                .starts_with("CellDescription.claim_ttl_s:")
+        );
+        d.claim_ttl_s = 0.0;
+        assert!(d.validate().is_ok(), "0: a revision 2 cell without claims");
+        let c = CellClaim {
+            controller: String::new(),
+            release: false,
+            stamp: 0.0,
+        };
+        assert_eq!(
+            decode::<CellClaim>(&encode(&c)).unwrap_err().to_string(),
+            "CellClaim.controller: must be 1 to 128 characters, got 0"
+        );
+        let c = CellClaim {
+            controller: "worker-1#12.1".into(),
+            ..c
+        };
+        assert_eq!(decode::<CellClaim>(&encode(&c)).unwrap(), c);
+        let h = Heartbeat {
+            claim_remaining_s: f64::NAN,
+            ..Default::default()
+        };
+        assert!(
+            h.validate()
+                .unwrap_err()
+                .to_string()
+                .starts_with("Heartbeat.claim_remaining_s")
+        );
     }
 
     #[test]

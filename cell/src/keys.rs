@@ -46,6 +46,8 @@ pub struct CellKeys {
     pub command: String,
     /// `CellReset`, anyone → simulated cells only.
     pub reset: String,
+    /// `CellClaim`, controller → cell (revision 3, exclusive control).
+    pub claim: String,
 }
 
 impl CellKeys {
@@ -60,6 +62,7 @@ impl CellKeys {
             pusher_state: k("pusher/state"),
             command: k("pusher/command"),
             reset: k("sim/reset"),
+            claim: k("claim"),
         })
     }
 
@@ -81,6 +84,7 @@ mod tests {
         assert_eq!(k.mocap, "switchpush/cells/lab-1/mocap/object");
         assert_eq!(k.command, "switchpush/cells/lab-1/pusher/command");
         assert_eq!(k.reset, "switchpush/cells/lab-1/sim/reset");
+        assert_eq!(k.claim, "switchpush/cells/lab-1/claim");
         assert_eq!(CellKeys::cell_of(&k.description), Some("lab-1"));
         assert_eq!(CellKeys::cell_of(&k.heartbeat), None);
     }

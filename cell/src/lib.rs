@@ -28,7 +28,7 @@ pub use codec::{
     halt_cause, pusher_height,
 };
 pub use keys::CellKeys;
-pub use session::ZenohOptions;
+pub use session::{TlsFiles, ZenohOptions};
 
 /// The protocol version this crate speaks.
 pub const PROTOCOL_VERSION: msg::ProtocolVersion = msg::ProtocolVersion::ProtocolVersion1;

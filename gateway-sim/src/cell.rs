@@ -2,11 +2,11 @@
 //! subscriptions, and the handle that controls it.
 
 use crate::error::SimError;
-use crate::logic::{CellLogic, Quirks, Verdict};
+use crate::logic::{CellLogic, ClaimVerdict, Quirks, Verdict};
 use crate::mocap::{MocapConfig, MocapModel};
 use crate::msg::{
-    CellDescription, CellReset, CellStatus, Contact, HaltCause, Heartbeat, ProtocolVersion, PusherCommand, PusherState,
-    Workspace,
+    CellClaim, CellDescription, CellReset, CellStatus, Contact, HaltCause, Heartbeat, ProtocolVersion, PusherCommand,
+    PusherState, Workspace,
 };
 use crate::physics::{PhysicsConfig, World};
 use prost::Message;
@@ -25,6 +25,9 @@ use zenoh::sample::Sample;
 /// How far the simulation may fall behind the wall clock (s) before it
 /// gives up catching up and re-anchors (counted in `overruns`).
 pub const MAX_LAG_S: f64 = 0.2;
+
+/// How long a claim on a simulated cell lasts unless renewed (s).
+pub const DEFAULT_CLAIM_TTL_S: f64 = 2.0;
 
 /// Where a pusher waits clear of an object at `start`: the workspace
 /// corner farthest from it, inset by the pusher radius and 5 mm.
@@ -68,6 +71,9 @@ pub struct SimCellConfig {
     pub heartbeat_period_s: f64,
     /// Description period (s), at most 1. Default 1.
     pub description_period_s: f64,
+    /// Exclusive control (revision 3): how long a claim lasts unless
+    /// renewed (s). Default 2; 0: no claims (a revision 2 cell).
+    pub claim_ttl_s: f64,
     pub mocap: MocapConfig,
     pub physics: PhysicsConfig,
     /// Deliberate protocol violations, for testing conformance checkers.
@@ -95,6 +101,7 @@ impl SimCellConfig {
             command_timeout_s: 0.3,
             heartbeat_period_s: 0.02,
             description_period_s: 1.0,
+            claim_ttl_s: DEFAULT_CLAIM_TTL_S,
             mocap: MocapConfig::default(),
             physics: PhysicsConfig::default(),
             quirks: Quirks::default(),
@@ -115,6 +122,7 @@ impl SimCellConfig {
             object: self.object.name().to_string(),
             simulated: true,
             heartbeat_period_s: self.heartbeat_period_s,
+            claim_ttl_s: self.claim_ttl_s,
         }
     }
 
@@ -143,6 +151,14 @@ impl SimCellConfig {
         in_range("command_timeout_s", self.command_timeout_s, 0.0, 60.0)?;
         in_range("heartbeat_period_s", self.heartbeat_period_s, 0.0, 1.0)?;
         in_range("description_period_s", self.description_period_s, 0.0, 1.0)?;
+        if !(self.claim_ttl_s == 0.0
+            || (self.claim_ttl_s.is_finite() && self.claim_ttl_s >= 0.1 && self.claim_ttl_s <= 600.0))
+        {
+            return Err(SimError::config(
+                "claim_ttl_s",
+                format!("must be 0 (no claims) or in [0.1, 600] s, got {}", self.claim_ttl_s),
+            ));
+        }
         if self.mocap.rate_hz * self.physics.dt > 1.0 + 1e-9 {
             return Err(SimError::config(
                 "mocap.rate_hz",
@@ -237,6 +253,8 @@ pub struct CellSnapshot {
     pub status: CellStatus,
     pub reason: String,
     pub last_command_seq: u64,
+    /// The controller holding the claim (revision 3), if any.
+    pub claimed_by: Option<String>,
     /// Physics steps taken.
     pub steps: u64,
     /// Times the physics fell more than [`MAX_LAG_S`] behind the wall clock.
@@ -246,6 +264,12 @@ pub struct CellSnapshot {
     pub commands_accepted: u64,
     pub commands_ignored: u64,
     pub commands_rejected: u64,
+    /// Commands refused because another controller held the claim.
+    pub commands_refused: u64,
+    /// Claims granted (new or renewed), refused, released.
+    pub claims_granted: u64,
+    pub claims_refused: u64,
+    pub claims_released: u64,
     /// Payloads that did not decode (commands or resets), dropped.
     pub payloads_dropped: u64,
     pub resets: u64,
@@ -329,6 +353,11 @@ impl SimCell {
             pusher_state: publisher(&keys.pusher_state)?,
             commands: subscriber(&keys.command)?,
             resets: subscriber(&keys.reset)?,
+            claims: if config.claim_ttl_s > 0.0 {
+                Some(subscriber(&keys.claim)?)
+            } else {
+                None
+            },
         };
         let description = config.description();
         let logic = CellLogic::new(
@@ -348,12 +377,17 @@ impl SimCell {
             status: CellStatus::Ready,
             reason: String::new(),
             last_command_seq: 0,
+            claimed_by: None,
             steps: 0,
             overruns: 0,
             mean_step_us: 0.0,
             commands_accepted: 0,
             commands_ignored: 0,
             commands_rejected: 0,
+            commands_refused: 0,
+            claims_granted: 0,
+            claims_refused: 0,
+            claims_released: 0,
             payloads_dropped: 0,
             resets: 0,
             resets_rejected: 0,
@@ -524,6 +558,8 @@ struct Io {
     pusher_state: Publisher<'static>,
     commands: Subscriber<FifoChannelHandler<Sample>>,
     resets: Subscriber<FifoChannelHandler<Sample>>,
+    /// Revision 3: claims (only when the cell has them).
+    claims: Option<Subscriber<FifoChannelHandler<Sample>>>,
 }
 
 struct Runner {
@@ -655,6 +691,23 @@ impl Runner {
                 }
             }
         }
+        while let Some(Ok(Some(sample))) = self.io.claims.as_ref().map(|c| c.try_recv()) {
+            match switchpush_cell::decode::<CellClaim>(&sample.payload().to_bytes()) {
+                Ok(c) => match self.logic.on_claim(&c, now) {
+                    ClaimVerdict::Granted => self.snapshot.claims_granted += 1,
+                    ClaimVerdict::Released => self.snapshot.claims_released += 1,
+                    ClaimVerdict::Ignored => {}
+                    ClaimVerdict::Refused(reason) => {
+                        self.snapshot.claims_refused += 1;
+                        tracing::info!(cell = %self.config.cell_id, controller = %c.controller, "refused a claim: {reason}");
+                    }
+                },
+                Err(e) => {
+                    self.snapshot.payloads_dropped += 1;
+                    tracing::warn!(cell = %self.config.cell_id, "dropped a claim: {e}");
+                }
+            }
+        }
         while let Ok(Some(sample)) = self.io.commands.try_recv() {
             match PusherCommand::decode(&*sample.payload().to_bytes()) {
                 Ok(cmd) => match (
@@ -669,6 +722,10 @@ impl Runner {
                     (_, Verdict::Rejected(reason)) => {
                         self.snapshot.commands_rejected += 1;
                         tracing::info!(cell = %self.config.cell_id, seq = cmd.seq, "rejected a command: {reason}");
+                    }
+                    (_, Verdict::Refused(reason)) => {
+                        self.snapshot.commands_refused += 1;
+                        tracing::info!(cell = %self.config.cell_id, seq = cmd.seq, "refused a command: {reason}");
                     }
                 },
                 Err(e) => {
@@ -740,6 +797,11 @@ impl Runner {
             reason: r.reason,
             halt_cause: r.halt_cause as i32,
             rejected_seq: r.rejected_seq,
+            claimed_by: r.claimed_by,
+            claim_remaining_s: r.claim_remaining_s,
+            refused_controller: r.refused.controller,
+            refused_seq: r.refused.seq,
+            refused_reason: r.refused.reason,
         };
         put(&self.io.heartbeat, &hb, &mut self.snapshot.publish_failures);
     }
@@ -779,6 +841,7 @@ impl Runner {
         s.status = self.logic.status();
         s.reason = self.logic.reason().to_string();
         s.last_command_seq = self.logic.last_command_seq();
+        s.claimed_by = self.logic.claim().map(|(w, _)| w.to_string());
         s.steps = self.world.steps();
         s.mean_step_us = if s.steps == 0 {
             0.0

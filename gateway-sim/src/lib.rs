@@ -99,7 +99,7 @@ pub mod variation;
 /// The messages of the cell protocol.
 pub use switchpush_cell::msg;
 
-pub use cell::{CellSnapshot, SimCell, SimCellConfig, SimCellHandle, park_position};
+pub use cell::{CellSnapshot, DEFAULT_CLAIM_TTL_S, SimCell, SimCellConfig, SimCellHandle, park_position};
 pub use error::SimError;
 pub use mocap::{MocapConfig, MocapModel};
 pub use physics::{ARRIVAL_SPEED, ARRIVAL_TOLERANCE_M, PhysicsConfig, World};

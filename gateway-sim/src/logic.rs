@@ -5,7 +5,7 @@
 //! itself (and why). [`Quirks`] are deliberate violations of the protocol,
 //! one at a time, for testing conformance checkers (`switchpush cell-check`).
 
-use crate::msg::{CellDescription, CellStatus, CommandMode, HaltCause, PusherCommand, PusherHeight};
+use crate::msg::{CellClaim, CellDescription, CellStatus, CommandMode, HaltCause, PusherCommand, PusherHeight};
 
 /// Deliberate violations of the cell protocol, all off by default. Each is
 /// a single deviation, so that a conformance checker can be shown to name
@@ -33,6 +33,9 @@ pub struct Quirks {
     pub slow_heartbeat: bool,
     /// A CellReset leaves `last_command_seq` as it was.
     pub keep_seq_on_reset: bool,
+    /// Executes motion commands from any controller, whoever holds the
+    /// claim (exclusive control not enforced; claims still reported).
+    pub ignore_claims: bool,
 }
 
 impl Quirks {
@@ -57,6 +60,7 @@ impl Quirks {
             ("halt_cause_unreported", one(|q| q.halt_cause_unreported = true)),
             ("slow_heartbeat", one(|q| q.slow_heartbeat = true)),
             ("keep_seq_on_reset", one(|q| q.keep_seq_on_reset = true)),
+            ("ignore_claims", one(|q| q.ignore_claims = true)),
         ]
     }
 }
@@ -71,6 +75,32 @@ pub enum Verdict {
     Ignored,
     /// Not executed; the cell halted and reports the reason.
     Rejected(String),
+    /// Revision 3: not executed because another controller holds the
+    /// claim; nothing else changes (the cell does not halt), the heartbeat
+    /// reports the refusal.
+    Refused(String),
+}
+
+/// What a cell did with a [`CellClaim`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum ClaimVerdict {
+    /// The sender holds the claim (new, or renewed).
+    Granted,
+    /// The holder gave the claim up.
+    Released,
+    /// A release from a controller that does not hold the claim, or a
+    /// claim on a cell without claims: nothing happens.
+    Ignored,
+    /// Another controller holds the claim.
+    Refused(String),
+}
+
+/// The last refusal (revision 3): who, which seq (0 for a claim), why.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Refusal {
+    pub controller: String,
+    pub seq: u64,
+    pub reason: String,
 }
 
 /// What the cell reports in its heartbeat and pusher state.
@@ -85,6 +115,12 @@ pub struct Report {
     pub lifted: bool,
     pub moving: bool,
     pub last_command_seq: u64,
+    /// Revision 3: the holder of the claim (empty if none) ...
+    pub claimed_by: String,
+    /// ... and how long it lasts unless renewed (s; 0 if none).
+    pub claim_remaining_s: f64,
+    /// The last refusal (empty if none since start or reset).
+    pub refused: Refusal,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -137,6 +173,12 @@ pub struct CellLogic {
     last_received: f64,
     /// An injected fault: status FAULT with this reason until cleared.
     fault: Option<String>,
+    /// Revision 3: the controller holding the claim, and when it lapses
+    /// (sim time).
+    claim: Option<(String, f64)>,
+    refused: Refusal,
+    /// The latest sim time seen (for the claim's remaining time).
+    now: f64,
 }
 
 fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -167,6 +209,9 @@ impl CellLogic {
             last_accepted: f64::NEG_INFINITY,
             last_received: f64::NEG_INFINITY,
             fault: None,
+            claim: None,
+            refused: Refusal::default(),
+            now: 0.0,
         }
     }
 
@@ -209,6 +254,92 @@ impl CellLogic {
         }
         self.rejected_seq = 0;
         self.session_controller = None;
+        self.claim = None;
+        self.refused = Refusal::default();
+    }
+
+    /// Whether the cell serves one controller at a time (revision 3).
+    pub fn claims(&self) -> bool {
+        self.desc.claim_ttl_s > 0.0
+    }
+
+    /// The holder of a live claim at `now`.
+    fn holder(&self, now: f64) -> Option<&str> {
+        self.claim
+            .as_ref()
+            .filter(|(_, until)| now <= *until)
+            .map(|(who, _)| who.as_str())
+    }
+
+    /// The holder of the claim and how long it lasts, as of the last tick.
+    pub fn claim(&self) -> Option<(&str, f64)> {
+        let now = self.now;
+        self.holder(now).map(|who| {
+            (
+                who,
+                self.claim.as_ref().map_or(0.0, |(_, until)| (until - now).max(0.0)),
+            )
+        })
+    }
+
+    /// The last refusal.
+    pub fn refusal(&self) -> &Refusal {
+        &self.refused
+    }
+
+    /// `who` holds the claim for `claim_ttl_s` from `now` (at least).
+    fn hold_claim(&mut self, who: &str, now: f64) {
+        let until = now + self.desc.claim_ttl_s;
+        match &mut self.claim {
+            Some((holder, u)) if holder == who => *u = u.max(until),
+            _ => self.claim = Some((who.to_string(), until)),
+        }
+    }
+
+    fn refuse(&mut self, controller: &str, seq: u64, reason: String) -> String {
+        self.refused = Refusal {
+            controller: controller.to_string(),
+            seq,
+            reason: reason.clone(),
+        };
+        reason
+    }
+
+    /// Why `who` may not command the cell now: another controller holds a
+    /// live claim (None: it may).
+    fn claimed_by_other(&self, who: &str, now: f64) -> Option<String> {
+        if !self.claims() {
+            return None;
+        }
+        let holder = self.holder(now)?;
+        (holder != who).then(|| {
+            let left = self.claim.as_ref().map_or(0.0, |(_, u)| (u - now).max(0.0));
+            format!("the cell is claimed by {holder:?} ({left:.1} s left unless renewed)")
+        })
+    }
+
+    /// Handles a (validated) claim at sim time `now` (revision 3, §6.4).
+    pub fn on_claim(&mut self, claim: &CellClaim, now: f64) -> ClaimVerdict {
+        self.now = self.now.max(now);
+        if !self.claims() {
+            return ClaimVerdict::Ignored;
+        }
+        let holder = self.holder(now).map(str::to_string);
+        if claim.release {
+            return if holder.as_deref() == Some(claim.controller.as_str()) {
+                self.claim = None;
+                ClaimVerdict::Released
+            } else {
+                ClaimVerdict::Ignored
+            };
+        }
+        match self.claimed_by_other(&claim.controller, now) {
+            Some(why) => ClaimVerdict::Refused(self.refuse(&claim.controller, 0, format!("CellClaim: {why}"))),
+            None => {
+                self.hold_claim(&claim.controller, now);
+                ClaimVerdict::Granted
+            }
+        }
     }
 
     /// How long without any command ends a controller session, so that a
@@ -337,6 +468,9 @@ impl CellLogic {
             lifted: height == PusherHeight::Lifted,
             moving: self.moving(),
             last_command_seq: self.last_seq,
+            claimed_by: self.claim().map(|(w, _)| w.to_string()).unwrap_or_default(),
+            claim_remaining_s: self.claim().map_or(0.0, |(_, left)| left),
+            refused: self.refused.clone(),
         }
     }
 
@@ -366,21 +500,46 @@ impl CellLogic {
     /// the pusher centre being (measured) at `pusher`.
     pub fn on_command(&mut self, cmd: &PusherCommand, now: f64, pusher: [f64; 3]) -> Verdict {
         self.observe(pusher[2]);
+        self.now = self.now.max(now);
         let new_session = self.session_controller.as_deref() != Some(cmd.controller.as_str())
             || now - self.last_received > self.session_idle_s();
         self.last_received = now;
+        let halt = cmd.mode == CommandMode::Halt as i32;
+        // Revision 3: HALT from anyone; anything else only from the holder
+        // of a live claim (or anyone on an unclaimed cell).
+        let other = self.claimed_by_other(&cmd.controller, now);
+        if !halt
+            && let Some(why) = other.clone()
+            && !self.quirks.ignore_claims
+        {
+            let reason = format!(
+                "PusherCommand.controller: {why}; {:?} may only send HALT",
+                cmd.controller
+            );
+            return Verdict::Refused(self.refuse(&cmd.controller, cmd.seq, reason));
+        }
+        // A HALT from a controller that does not hold the claim stops the
+        // cell but leaves the holder's seq session alone.
+        let from_holder = other.is_none();
         if let Some(fault) = &self.fault {
             // Nothing moves in FAULT; HALT is still "accepted".
-            if cmd.mode == CommandMode::Halt as i32 {
-                self.last_seq = self.last_seq.max(cmd.seq);
+            if halt {
+                if from_holder {
+                    self.last_seq = self.last_seq.max(cmd.seq);
+                }
                 return Verdict::Accepted;
             }
             let reason = format!("the cell is in FAULT: {fault}");
             self.rejected_seq = cmd.seq;
             return Verdict::Rejected(reason);
         }
-        if cmd.mode == CommandMode::Halt as i32 {
-            self.last_seq = self.last_seq.max(cmd.seq);
+        if halt {
+            if from_holder {
+                self.last_seq = self.last_seq.max(cmd.seq);
+                if self.claims() && self.holder(now) == Some(cmd.controller.as_str()) {
+                    self.hold_claim(&cmd.controller, now);
+                }
+            }
             self.last_accepted = now;
             let who = if cmd.controller.is_empty() {
                 String::new()
@@ -410,6 +569,11 @@ impl CellLogic {
             Ok(motion) => {
                 self.last_seq = cmd.seq;
                 self.session_controller = Some(cmd.controller.clone());
+                // Accepted: renews the sender's claim, or claims an
+                // unclaimed cell for it (revision 3).
+                if self.claims() && !cmd.controller.is_empty() && (from_holder || self.holder(now).is_none()) {
+                    self.hold_claim(&cmd.controller, now);
+                }
                 self.last_accepted = now;
                 self.reason.clear();
                 self.halt_cause = HaltCause::Unspecified;
@@ -501,6 +665,10 @@ impl CellLogic {
     /// Checks the command timeout at sim time `now`: every motion,
     /// vertical ones included, counted from the last accepted command.
     pub fn tick(&mut self, now: f64) {
+        self.now = self.now.max(now);
+        if self.claim.as_ref().is_some_and(|(_, until)| now > *until) {
+            self.claim = None;
+        }
         if self.motion.is_some()
             && !self.quirks.no_command_timeout
             && now - self.last_accepted > self.desc.command_timeout_s
@@ -588,6 +756,7 @@ mod tests {
             object: "T".into(),
             simulated: true,
             heartbeat_period_s: 0.02,
+            claim_ttl_s: 0.0,
         }
     }
 
@@ -675,6 +844,95 @@ mod tests {
         );
         assert_eq!(
             l.on_command(&cmd(1, CommandMode::MoveTo, 0.1, 0.1, 0.05), 5.0, p),
+            Verdict::Accepted
+        );
+    }
+
+    fn claim(who: &str, release: bool) -> CellClaim {
+        CellClaim {
+            controller: who.into(),
+            release,
+            stamp: 0.0,
+        }
+    }
+
+    #[test]
+    fn one_controller_at_a_time_but_halt_from_anyone() {
+        let mut d = desc(true);
+        d.claim_ttl_s = 2.0;
+        let mut l = CellLogic::new(&d, LO, HI, 0.25);
+        let p = [0.0, 0.0, LO];
+        let from = |who: &str, seq: u64, mode: CommandMode| {
+            let mut c = cmd(seq, mode, 0.1, 0.0, 0.05);
+            c.controller = who.into();
+            c
+        };
+        assert_eq!(l.on_claim(&claim("a", false), 0.0), ClaimVerdict::Granted);
+        l.tick(0.1);
+        let (who, left) = l.claim().unwrap();
+        assert!(who == "a" && (left - 1.9).abs() < 1e-9, "{who} {left}");
+        // b can neither claim nor move the cell; nothing else changes.
+        assert!(
+            matches!(l.on_claim(&claim("b", false), 0.2), ClaimVerdict::Refused(r) if r.contains("claimed by \"a\""))
+        );
+        assert_eq!(
+            l.on_command(&from("a", 1, CommandMode::MoveTo), 0.3, p),
+            Verdict::Accepted
+        );
+        let v = l.on_command(&from("b", 9, CommandMode::MoveTo), 0.4, p);
+        assert!(
+            matches!(&v, Verdict::Refused(r) if r.starts_with("PusherCommand.controller: the cell is claimed by \"a\"")),
+            "{v:?}"
+        );
+        assert_eq!(
+            (l.status(), l.last_command_seq(), l.rejected_seq()),
+            (CellStatus::Moving, 1, 0)
+        );
+        assert_eq!((l.refusal().controller.as_str(), l.refusal().seq), ("b", 9));
+        let r = l.report(LO);
+        assert_eq!((r.claimed_by.as_str(), r.refused.seq), ("a", 9));
+        // b's release is ignored; b's HALT halts, a's seqs are untouched.
+        assert_eq!(l.on_claim(&claim("b", true), 0.5), ClaimVerdict::Ignored);
+        assert_eq!(
+            l.on_command(&from("b", 50, CommandMode::Halt), 0.5, p),
+            Verdict::Accepted
+        );
+        assert_eq!(
+            (l.status(), l.halt_cause(), l.last_command_seq()),
+            (CellStatus::Halted, HaltCause::HaltCommand, 1)
+        );
+        assert!(l.reason().contains("from b"), "{}", l.reason());
+        assert_eq!(
+            l.on_command(&from("a", 2, CommandMode::MoveTo), 0.6, p),
+            Verdict::Accepted
+        );
+        // Accepted commands renew: the claim runs 2 s from the last one.
+        l.tick(2.5);
+        assert_eq!(l.claim().map(|(w, _)| w), Some("a"));
+        l.tick(2.61);
+        assert_eq!(l.claim(), None, "lapsed 2 s after the last renewal");
+        // Unclaimed: b's accepted command claims it for b.
+        assert_eq!(
+            l.on_command(&from("b", 51, CommandMode::Halt), 2.7, p),
+            Verdict::Accepted
+        );
+        assert_eq!(l.claim(), None, "a HALT does not claim");
+        assert_eq!(
+            l.on_command(&from("b", 52, CommandMode::MoveTo), 2.7, p),
+            Verdict::Accepted
+        );
+        assert_eq!(l.claim().map(|(w, _)| w), Some("b"));
+        assert_eq!(l.on_claim(&claim("b", true), 2.8), ClaimVerdict::Released);
+        assert_eq!(l.claim(), None);
+        // A reset clears the claim and the refusal.
+        l.on_claim(&claim("a", false), 2.9);
+        l.reset();
+        assert_eq!((l.claim(), l.refusal().seq), (None, 0));
+        // A cell without claims (revision 2) ignores them.
+        let mut old = CellLogic::new(&desc(true), LO, HI, 0.25);
+        assert_eq!(old.on_claim(&claim("a", false), 0.0), ClaimVerdict::Ignored);
+        assert_eq!(
+            old.on_command(&from("b", 1, CommandMode::MoveTo), 0.1, p),
             Verdict::Accepted
         );
     }

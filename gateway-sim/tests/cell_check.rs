@@ -131,6 +131,7 @@ fn named_by(quirk: &str) -> &'static str {
         "halt_cause_unreported" => "halt",
         "slow_heartbeat" => "heartbeat_rate",
         "keep_seq_on_reset" => "reset",
+        "ignore_claims" => "refuse_second_controller",
         other => panic!("no check for quirk {other}"),
     }
 }

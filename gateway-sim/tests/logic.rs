@@ -27,6 +27,7 @@ fn desc(can_lift: bool) -> CellDescription {
         object: "T".into(),
         simulated: true,
         heartbeat_period_s: 0.02,
+        claim_ttl_s: 0.0,
     }
 }
 
@@ -233,7 +234,7 @@ fn each_quirk_is_its_one_deviation() {
     let quirk = |name: &str| Quirks::each().into_iter().find(|(n, _)| *n == name).unwrap().1;
     let logic = |name: &str| CellLogic::new(&desc(true), LO, HI, 0.25).with_quirks(quirk(name));
     let p = [0.0, 0.0, LO];
-    assert_eq!(Quirks::each().len(), 10);
+    assert_eq!(Quirks::each().len(), 11);
     assert!(Quirks::each().iter().all(|(_, q)| *q != Quirks::default()));
 
     let mut l = logic("no_command_timeout");
@@ -306,4 +307,19 @@ fn each_quirk_is_its_one_deviation() {
     l.reset();
     assert_eq!(l.last_command_seq(), 4);
     assert!(logic("slow_heartbeat").quirks().slow_heartbeat);
+
+    // A cell with claims that executes another controller's commands.
+    let mut d = desc(true);
+    d.claim_ttl_s = 2.0;
+    let mut l = CellLogic::new(&d, LO, HI, 0.25).with_quirks(quirk("ignore_claims"));
+    let claim = switchpush_gateway_sim::msg::CellClaim {
+        controller: "c".into(),
+        release: false,
+        stamp: 0.0,
+    };
+    l.on_claim(&claim, 0.0);
+    let mut other = cmd(1, CommandMode::MoveTo, 0.1, 0.0, 0.05);
+    other.controller = "d".into();
+    assert_eq!(l.on_command(&other, 0.1, p), Verdict::Accepted);
+    assert_eq!(l.claim().map(|(w, _)| w), Some("c"), "the claim is still reported");
 }

@@ -284,6 +284,7 @@ fn desc(can_lift: bool) -> CellDescription {
         object: "T".into(),
         simulated: true,
         heartbeat_period_s: 0.02,
+        claim_ttl_s: 0.0,
     }
 }
 

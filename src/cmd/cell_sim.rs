@@ -31,8 +31,9 @@ pub struct CellSimArgs {
     /// Start with the pusher lifted.
     #[arg(long)]
     lifted: bool,
-    /// zenoh endpoint to listen on (repeatable). Default tcp/127.0.0.1:7447,
-    /// unless --zenoh-connect is given.
+    /// zenoh endpoint to listen on (repeatable). Default tcp/127.0.0.1:7447
+    /// (tls/127.0.0.1:7447 with --zenoh-tls-*), unless --zenoh-connect is
+    /// given or the --zenoh-config file names endpoints.
     #[arg(long = "zenoh-listen", value_name = "ENDPOINT")]
     zenoh_listen: Vec<String>,
     /// zenoh endpoint to connect to, e.g. a router (repeatable).
@@ -41,6 +42,13 @@ pub struct CellSimArgs {
     /// Discover peers by UDP multicast (off by default).
     #[arg(long)]
     multicast_scouting: bool,
+    #[command(flatten)]
+    zenoh_security: super::live::ZenohSecurityArgs,
+    /// Exclusive control (cell protocol revision 3): a claim lasts this
+    /// long unless its controller renews it (s); 0: no claims (a revision
+    /// 2 cell, every controller's commands accepted).
+    #[arg(long = "claim-ttl", default_value = "2", value_parser = args::finite)]
+    claim_ttl: f64,
     /// The workspace: XMIN,XMAX,YMIN,YMAX (m).
     #[arg(long, value_name = "XMIN,XMAX,YMIN,YMAX", value_parser = workspace, allow_hyphen_values = true,
           default_value = "-0.3,0.3,-0.3,0.3")]
@@ -186,6 +194,7 @@ pub fn run(a: CellSimArgs) -> Result<()> {
     config.workspace = a.workspace;
     config.max_speed = a.max_speed;
     config.command_timeout_s = a.command_timeout;
+    config.claim_ttl_s = a.claim_ttl;
     config.heartbeat_period_s = a.heartbeat_period;
     config.mocap = MocapConfig {
         rate_hz: a.mocap_rate,
@@ -241,25 +250,35 @@ pub fn run(a: CellSimArgs) -> Result<()> {
         mocap_jitter_s: config.mocap.latency_jitter_s,
         mocap_drop: config.mocap.drop_probability,
     };
-    let listen = if a.zenoh_listen.is_empty() && a.zenoh_connect.is_empty() {
-        vec![switchpush_cell::session::DEFAULT_ENDPOINT.to_string()]
-    } else {
-        a.zenoh_listen.clone()
-    };
-    let zenoh = ZenohOptions {
+    let zenoh = super::live::ZenohArgs {
         connect: a.zenoh_connect.clone(),
-        listen,
+        listen: a.zenoh_listen.clone(),
         multicast_scouting: a.multicast_scouting,
-    };
+        security: a.zenoh_security.clone(),
+    }
+    .over(ZenohOptions::cell());
+    // Checked before the physics starts, naming the flag.
+    zenoh.to_config().context("zenoh")?;
     let start = config.start;
     let (name, can_lift, rate) = (config.object.name().to_string(), config.can_lift, config.mocap.rate_hz);
     let cell = SimCell::start_with(config, &zenoh).context("starting the simulated cell")?;
     let mut where_ = Vec::new();
-    if !zenoh.listen.is_empty() {
-        where_.push(format!("listening on {}", zenoh.listen.join(", ")));
+    let (mut connect, mut listen) = zenoh.endpoints();
+    if let Some(f) = &zenoh.config_file {
+        where_.push(format!("zenoh config {}", f.display()));
+        if zenoh.default_endpoints {
+            // The file may name the endpoints; zenoh logs them.
+            (connect, listen) = (Vec::new(), Vec::new());
+        }
     }
-    if !zenoh.connect.is_empty() {
-        where_.push(format!("connecting to {}", zenoh.connect.join(", ")));
+    if !listen.is_empty() {
+        where_.push(format!("listening on {}", listen.join(", ")));
+    }
+    if !connect.is_empty() {
+        where_.push(format!("connecting to {}", connect.join(", ")));
+    }
+    if zenoh.tls.is_some() {
+        where_.push("mutual TLS".to_string());
     }
     println!(
         "cell-sim {}: {}; serving switchpush/cells/{}/* (protocol v1, simulated, {}), {} at ({}, {}, {}), mocap {} Hz; Ctrl-C to stop",

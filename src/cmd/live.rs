@@ -11,36 +11,108 @@ use crate::args;
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
-use switchpush_cell::ZenohOptions;
+use switchpush_cell::{TlsFiles, ZenohOptions};
 use switchpush_core::Pose;
 use switchpush_core::executor::Selector;
 use switchpush_worker::live::{CellLink, LiveConfig, run_live_episode};
 
-/// zenoh endpoints and discovery, shared by `live`, `worker` and `cell-sim`.
-#[derive(Args, Clone, Debug)]
+/// Mutual TLS on zenoh from PEM files, shared by every command that opens
+/// a zenoh session (docs/cell-protocol.md, "Deployment").
+#[derive(Args, Clone, Debug, Default)]
+pub struct TlsArgs {
+    /// zenoh over mutual TLS: the CA certificate (PEM) that signed every
+    /// party's certificate. With --zenoh-tls-cert and --zenoh-tls-key;
+    /// every endpoint is then tls/ (the defaults become
+    /// tls/127.0.0.1:7447) and no plain TCP link is opened or accepted.
+    #[arg(long = "zenoh-tls-ca", id = "zenoh_tls_ca", value_name = "FILE",
+          requires_all = ["zenoh_tls_cert", "zenoh_tls_key"])]
+    pub ca: Option<PathBuf>,
+    /// zenoh over mutual TLS: this party's certificate (PEM), signed by
+    /// the CA; its common name is what access-control rules match.
+    #[arg(long = "zenoh-tls-cert", id = "zenoh_tls_cert", value_name = "FILE",
+          requires_all = ["zenoh_tls_ca", "zenoh_tls_key"])]
+    pub cert: Option<PathBuf>,
+    /// zenoh over mutual TLS: the private key (PEM) of --zenoh-tls-cert.
+    #[arg(long = "zenoh-tls-key", id = "zenoh_tls_key", value_name = "FILE",
+          requires_all = ["zenoh_tls_ca", "zenoh_tls_cert"])]
+    pub key: Option<PathBuf>,
+}
+
+impl TlsArgs {
+    pub fn files(&self) -> Option<TlsFiles> {
+        match (&self.ca, &self.cert, &self.key) {
+            (Some(ca), Some(cert), Some(key)) => Some(TlsFiles {
+                ca: ca.clone(),
+                cert: cert.clone(),
+                key: key.clone(),
+            }),
+            _ => None,
+        }
+    }
+}
+
+/// A zenoh configuration file and TLS, shared by every command that opens
+/// a zenoh session.
+#[derive(Args, Clone, Debug, Default)]
+pub struct ZenohSecurityArgs {
+    /// A zenoh JSON5 configuration file (TLS, user-password authentication,
+    /// access control, a router, ...; see docs/cell-protocol.md,
+    /// "Deployment"). Every key it sets wins over switchpush's defaults
+    /// (peer mode, the default endpoint, multicast scouting off; an
+    /// endpoint list in the file replaces the default endpoints); the
+    /// --zenoh-connect/--zenoh-listen/--multicast-scouting/--zenoh-tls-*
+    /// flags win over the file.
+    #[arg(long = "zenoh-config", id = "zenoh_config", value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub tls: TlsArgs,
+}
+
+impl ZenohSecurityArgs {
+    /// Lays the file and TLS onto `o`.
+    pub fn apply(&self, mut o: ZenohOptions) -> ZenohOptions {
+        o.config_file = self.config.clone();
+        o.tls = self.tls.files();
+        o
+    }
+}
+
+/// zenoh endpoints, discovery and security, shared by `live`, `worker` and
+/// `cell-check`.
+#[derive(Args, Clone, Debug, Default)]
 pub struct ZenohArgs {
-    /// zenoh endpoint to connect to (repeatable).
-    #[arg(long = "zenoh-connect", value_name = "ENDPOINT")]
+    /// zenoh endpoint to connect to (repeatable) [default:
+    /// tcp/127.0.0.1:7447, or tls/127.0.0.1:7447 with --zenoh-tls-*].
+    #[arg(long = "zenoh-connect", id = "zenoh_connect", value_name = "ENDPOINT")]
     pub connect: Vec<String>,
     /// zenoh endpoint to listen on (repeatable). Default: none.
-    #[arg(long = "zenoh-listen", value_name = "ENDPOINT")]
+    #[arg(long = "zenoh-listen", id = "zenoh_listen", value_name = "ENDPOINT")]
     pub listen: Vec<String>,
     /// Discover peers by UDP multicast (off by default).
-    #[arg(long = "multicast-scouting")]
+    #[arg(long = "multicast-scouting", id = "multicast_scouting")]
     pub multicast_scouting: bool,
+    #[command(flatten)]
+    pub security: ZenohSecurityArgs,
 }
 
 impl ZenohArgs {
     /// A controller's options: connect to tcp/127.0.0.1:7447 unless told
-    /// otherwise.
+    /// otherwise (by the flags, or by the --zenoh-config file).
     pub fn controller(&self) -> ZenohOptions {
-        let mut o = ZenohOptions::controller();
+        self.over(ZenohOptions::controller())
+    }
+
+    /// These flags over `defaults` (a controller's or a cell's): given
+    /// endpoints replace the default ones.
+    pub fn over(&self, defaults: ZenohOptions) -> ZenohOptions {
+        let mut o = defaults;
         if !self.connect.is_empty() || !self.listen.is_empty() {
             o.connect = self.connect.clone();
+            o.listen = self.listen.clone();
+            o.default_endpoints = false;
         }
-        o.listen = self.listen.clone();
         o.multicast_scouting = self.multicast_scouting;
-        o
+        self.security.apply(o)
     }
 }
 

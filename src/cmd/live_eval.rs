@@ -96,9 +96,19 @@ pub struct LiveEvalArgs {
     /// timing with training beside it.
     #[arg(long = "train-beside")]
     train_beside: bool,
+    /// Run only these episodes (their indices in the JSON's `index`: 0–2
+    /// the canonical cases, then the random starts) with the same starts;
+    /// with --randomize also the same physics and mocap seed as in the
+    /// full run, to replay a failure.
+    #[arg(long, value_name = "INDEX,...", value_delimiter = ',')]
+    only: Option<Vec<usize>>,
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// Run the cells' and the controller's zenoh sessions over mutual TLS
+    /// (one certificate for both, valid for 127.0.0.1), to measure its cost.
+    #[command(flatten)]
+    tls: super::live::TlsArgs,
 }
 
 struct Outcome {
@@ -118,6 +128,7 @@ struct Outcome {
     final_error_mm: f64,
     final_angle_error_deg: f64,
     rounds: Vec<switchpush_core::executor::Round>,
+    estimate: Option<switchpush_core::executor::ModelEstimate>,
     latencies: Vec<Duration>,
     parts: Vec<[Duration; 3]>,
 }
@@ -179,6 +190,15 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
     for (i, (p, _)) in starts(&exec, &eval)?.into_iter().enumerate() {
         cases.push_back((CANONICAL_CASES.len() + i, format!("random-{i}"), p.as_array()));
     }
+    if let Some(only) = &a.only {
+        if let Some(bad) = only.iter().find(|i| **i >= cases.len()) {
+            anyhow::bail!(
+                "--only: episode {bad} does not exist (this run has 0 to {})",
+                cases.len() - 1
+            );
+        }
+        cases.retain(|(i, _, _)| only.contains(i));
+    }
     let total = cases.len();
     // The cell's true final pose against the goal: (position m, angle rad).
     let true_error = |truth: [f64; 3]| {
@@ -208,6 +228,7 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                 final_error_mm: p * 1e3,
                 final_angle_error_deg: t.to_degrees(),
                 rounds: ep.rounds,
+                estimate: ep.estimate,
                 latencies: e.latencies,
                 parts: e.latency_parts,
             }
@@ -215,14 +236,19 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
     let cases = Arc::new(Mutex::new(cases));
 
     // The cells on one session listening on loopback; the controller on another.
-    let endpoint = free_loopback_endpoint()?;
+    let (tls, mut endpoint) = (a.tls.files(), free_loopback_endpoint()?);
+    if tls.is_some() {
+        endpoint = endpoint.replacen("tcp/", "tls/", 1);
+    }
     let cell_session = ZenohOptions {
         listen: vec![endpoint.clone()],
+        tls: tls.clone(),
         ..Default::default()
     }
     .open_blocking()?;
     let controller = ZenohOptions {
         connect: vec![endpoint.clone()],
+        tls,
         ..Default::default()
     }
     .open_blocking()?;
@@ -493,11 +519,12 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
             "latency_parts_us": {"arrival_to_measure": wake, "measure_to_publish": compute, "publish": publish},
             "wall_time_s": wall,
             "episodes": results.iter().map(|r| json!({
-                "case": r.case, "start": r.start, "success": r.success, "true_success": r.true_success, "end": r.end,
+                "index": r.index, "case": r.case, "start": r.start, "success": r.success, "true_success": r.true_success, "end": r.end,
                 "abort_reason": r.abort_reason, "decisions": r.decisions, "path_length": r.path_length,
                 "wall_time_s": r.wall_time_s, "final_error_mm": r.final_error_mm,
                 "final_angle_error_deg": r.final_angle_error_deg,
                 "rounds": r.rounds,
+                "estimate": r.estimate,
                 "variation": r.variation.as_ref().map(variation_json),
             })).collect::<Vec<_>>(),
         });

@@ -52,6 +52,11 @@ pub struct ServeArgs {
     /// A task whose lease lapses this many times fails [default: 3].
     #[arg(long = "max-attempts")]
     max_attempts: Option<u32>,
+    /// Where the embedded worker finds the cells on zenoh: endpoints
+    /// [default: connect to tcp/127.0.0.1:7447], multicast scouting, a
+    /// zenoh configuration file and TLS (as `switchpush worker`).
+    #[command(flatten)]
+    zenoh: super::live::ZenohArgs,
 }
 
 /// Reads environment variables (injectable for tests).
@@ -234,6 +239,8 @@ pub struct ServeSettings {
     pub worker_slots: usize,
     pub lease_seconds: u32,
     pub max_attempts: u32,
+    /// The embedded worker's zenoh session (cells).
+    pub zenoh: switchpush_cell::ZenohOptions,
 }
 
 /// Flags > environment > config file > defaults.
@@ -265,6 +272,7 @@ pub fn settings(a: &ServeArgs, env: Env) -> Result<ServeSettings> {
             .or(file.worker_tokens)
             .unwrap_or_default(),
         embedded_worker: !a.no_worker && file.embedded_worker.unwrap_or(true),
+        zenoh: a.zenoh.controller(),
         worker_slots: a.worker_slots.or(file.worker_slots).unwrap_or(1),
         lease_seconds: a.lease_seconds.or(file.lease_seconds).unwrap_or(30),
         max_attempts: a.max_attempts.or(file.max_attempts).unwrap_or(3),
@@ -280,6 +288,9 @@ pub fn settings(a: &ServeArgs, env: Env) -> Result<ServeSettings> {
     }
     if s.max_attempts == 0 {
         bail!("max_attempts (--max-attempts): must be at least 1");
+    }
+    if s.embedded_worker {
+        s.zenoh.to_config().context("zenoh (--zenoh-*)")?;
     }
     Ok(s)
 }
@@ -360,6 +371,7 @@ async fn serve(s: ServeSettings) -> Result<()> {
         // listen on tcp/127.0.0.1:7447 (e.g. `switchpush cell-sim`), on a
         // live slot of their own (training never takes it).
         w.live_episodes = true;
+        w.zenoh = s.zenoh.clone();
         w
     });
     let open = config.client_tokens.is_empty() || config.worker_tokens.is_empty();

@@ -47,15 +47,22 @@ pub struct WorkerArgs {
     #[arg(long)]
     live: bool,
     /// Where the cells are: zenoh endpoints to connect to [default:
-    /// tcp/127.0.0.1:7447], to listen on [default: none], multicast scouting.
+    /// tcp/127.0.0.1:7447], to listen on [default: none], multicast
+    /// scouting, a zenoh configuration file and TLS (file keys
+    /// zenoh_connect, zenoh_config, zenoh_tls_ca, zenoh_tls_cert,
+    /// zenoh_tls_key).
     #[command(flatten)]
     zenoh: super::live::ZenohArgs,
 }
 
-const WORKER_KEYS: [&str; 11] = [
+const WORKER_KEYS: [&str; 15] = [
     "live_episodes",
     "live_slots",
     "zenoh_connect",
+    "zenoh_config",
+    "zenoh_tls_ca",
+    "zenoh_tls_cert",
+    "zenoh_tls_key",
     "server",
     "token",
     "slots",
@@ -73,8 +80,16 @@ fn get<T: serde::de::DeserializeOwned>(file: &mut Option<ConfigFile>, key: &str)
     }
 }
 
-/// Flags > environment > config file > defaults.
+/// Flags > environment > config file > defaults; the zenoh configuration
+/// is built (its files read) to check it.
 pub fn settings(a: &WorkerArgs, env: Env) -> Result<switchpush_worker::WorkerConfig> {
+    let c = settings_unchecked(a, env)?;
+    c.zenoh.to_config().context("zenoh")?;
+    Ok(c)
+}
+
+/// [`settings`] without reading the zenoh files.
+fn settings_unchecked(a: &WorkerArgs, env: Env) -> Result<switchpush_worker::WorkerConfig> {
     let mut file: Option<ConfigFile> = config_file(a.config.as_deref(), env, "worker")?;
     // Read (and so check) every key of the file, whatever overrides it.
     let f_server: Option<String> = get(&mut file, "server")?;
@@ -88,6 +103,12 @@ pub fn settings(a: &WorkerArgs, env: Env) -> Result<switchpush_worker::WorkerCon
     let f_live: Option<bool> = get(&mut file, "live_episodes")?;
     let f_live_slots: Option<usize> = get(&mut file, "live_slots")?;
     let f_connect: Option<Vec<String>> = get(&mut file, "zenoh_connect")?;
+    let f_zenoh_config: Option<PathBuf> = get(&mut file, "zenoh_config")?;
+    let f_tls: [Option<PathBuf>; 3] = [
+        get(&mut file, "zenoh_tls_ca")?,
+        get(&mut file, "zenoh_tls_cert")?,
+        get(&mut file, "zenoh_tls_key")?,
+    ];
     if let Some(f) = file {
         f.finish(&WORKER_KEYS)?;
     }
@@ -131,8 +152,19 @@ pub fn settings(a: &WorkerArgs, env: Env) -> Result<switchpush_worker::WorkerCon
     {
         zenoh.connect = connect;
     }
+    if zenoh.security.config.is_none() {
+        zenoh.security.config = f_zenoh_config;
+    }
+    if zenoh.security.tls.files().is_none() {
+        let [ca, cert, key] = f_tls;
+        if ca.is_some() || cert.is_some() || key.is_some() {
+            if ca.is_none() || cert.is_none() || key.is_none() {
+                bail!("zenoh_tls_ca, zenoh_tls_cert, zenoh_tls_key: give all three or none");
+            }
+            zenoh.security.tls = super::live::TlsArgs { ca, cert, key };
+        }
+    }
     c.zenoh = zenoh.controller();
-    c.zenoh.to_config().context("zenoh")?;
     let heartbeat = a.heartbeat_seconds.or(f_heartbeat).unwrap_or(5.0);
     if !(heartbeat.is_finite() && heartbeat > 0.0) {
         bail!("heartbeat_seconds (--heartbeat-seconds): must be positive");
@@ -165,9 +197,10 @@ pub fn run(a: WorkerArgs) -> Result<()> {
         .context("starting the async runtime")?;
     let live = if c.live_episodes {
         format!(
-            "; {} live slot(s), cells on zenoh {}",
+            "; {} live slot(s), cells on zenoh {}{}",
             c.live_slots,
-            c.zenoh.connect.join(", ")
+            c.zenoh.endpoints().0.join(", "),
+            if c.zenoh.tls.is_some() { " (mutual TLS)" } else { "" }
         )
     } else {
         String::new()
@@ -278,6 +311,51 @@ heartbeat_seconds = 2.5
             e.to_string().starts_with("live_slots (--live-slots): must be 1 to"),
             "{e}"
         );
+        let _ = std::fs::remove_dir_all(p.parent().unwrap());
+    }
+
+    #[test]
+    fn zenoh_security_comes_from_the_flags_or_the_file() {
+        let p = file(
+            "zenoh",
+            "[worker]\nzenoh_config = \"/etc/z.json5\"\nzenoh_tls_ca = \"ca.pem\"\nzenoh_tls_cert = \"w.pem\"\nzenoh_tls_key = \"w.key\"\n",
+        );
+        let path = p.to_str().unwrap();
+        // The files need not exist for the settings (zenoh reads them).
+        let c = settings_unchecked(&args(&["--config", path]), &env_of(&[])).unwrap();
+        assert_eq!(
+            c.zenoh.config_file.as_deref(),
+            Some(std::path::Path::new("/etc/z.json5"))
+        );
+        assert_eq!(c.zenoh.tls.as_ref().unwrap().cert, PathBuf::from("w.pem"));
+        assert_eq!(c.zenoh.endpoints().0, vec!["tls/127.0.0.1:7447".to_string()]);
+        let c = settings_unchecked(
+            &args(&[
+                "--config",
+                path,
+                "--zenoh-config",
+                "/x.json5",
+                "--zenoh-tls-ca",
+                "a",
+                "--zenoh-tls-cert",
+                "b",
+                "--zenoh-tls-key",
+                "c",
+            ]),
+            &env_of(&[]),
+        )
+        .unwrap();
+        assert_eq!(c.zenoh.config_file.as_deref(), Some(std::path::Path::new("/x.json5")));
+        assert_eq!(c.zenoh.tls.as_ref().unwrap().cert, PathBuf::from("b"));
+        std::fs::write(&p, "[worker]\nzenoh_tls_ca = \"ca.pem\"\n").unwrap();
+        let e = settings_unchecked(&args(&["--config", path]), &env_of(&[])).unwrap_err();
+        assert!(
+            e.to_string().starts_with("zenoh_tls_ca, zenoh_tls_cert, zenoh_tls_key"),
+            "{e}"
+        );
+        // A TLS flag alone is refused by the parser.
+        let cli = Cli::try_parse_from(["worker", "--zenoh-tls-ca", "a"]);
+        assert!(cli.is_err());
         let _ = std::fs::remove_dir_all(p.parent().unwrap());
     }
 

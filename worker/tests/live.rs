@@ -190,6 +190,7 @@ impl FakeCell {
             object: "T".into(),
             simulated: true,
             heartbeat_period_s: 0.02,
+            claim_ttl_s: 0.0,
         };
         let mut threads = Vec::new();
         let (sw, s2, k) = (switches.clone(), session.clone(), keys.clone());
@@ -247,6 +248,7 @@ impl FakeCell {
                         reason,
                         halt_cause: cause as i32,
                         rejected_seq: state.rejected_seq,
+                        ..Default::default()
                     };
                     s2.put(&k.heartbeat, encode(&h)).wait().unwrap();
                 }
@@ -592,7 +594,13 @@ fn commands_are_sequenced_and_relocation_lifts_lowers_clear_and_approaches() {
     });
     let cmds = commands.lock().unwrap();
     assert!(cmds.windows(2).all(|w| w[1].0.seq > w[0].0.seq));
-    assert!(cmds.iter().all(|(c, _)| c.controller == "switchpush"));
+    // The configured name, made unique per link: {name}#{pid}.{n}.
+    let prefix = format!("switchpush#{}.", std::process::id());
+    assert!(
+        cmds.iter().all(|(c, _)| c.controller.starts_with(&prefix)),
+        "{:?}",
+        cmds[0].0.controller
+    );
     // Keepalives repeat a command with a new seq: look at the distinct ones.
     let mut distinct: Vec<&PusherCommand> = Vec::new();
     for (c, _) in cmds.iter() {

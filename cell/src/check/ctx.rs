@@ -303,6 +303,26 @@ impl Ctx {
         }
     }
 
+    /// Starts a MOVE_TO of about a second along the track and waits until
+    /// the cell reports it moving; its seq and when it left. Err: the
+    /// failed check (the pusher stopped).
+    pub(crate) fn start_move(&mut self) -> Result<(u64, Instant), Res> {
+        let v = self.v;
+        let to = self.away((v * 1.0).min(self.room()));
+        let (n, sent) = self.probe.send(CommandMode::MoveTo, to[0], to[1], v);
+        if let Err(last) = self
+            .probe
+            .wait_state(sent, secs(1.0), |s| (s.last_command_seq >= n && s.moving).then_some(()))
+        {
+            self.stop();
+            return Err(Res::Fail(format!(
+                "expected MOVE_TO seq {n} to start moving; {}",
+                last_seen(last)
+            )));
+        }
+        Ok((n, sent))
+    }
+
     /// Stops the pusher (HALT) and waits until it is still.
     pub(crate) fn stop(&mut self) {
         let (h, at) = self.probe.send(CommandMode::Halt, 0.0, 0.0, 0.0);

@@ -1,17 +1,22 @@
 //! A conformance checker for cells: [`check_cell`] drives any cell through
-//! the protocol of docs/cell-protocol.md (revision 2) over an open zenoh
+//! the protocol of docs/cell-protocol.md (revision 3) over an open zenoh
 //! session and reports, check by check, what conforms and what does not
 //! (`switchpush cell-check`). Blocking; every wait is bounded.
 //!
 //! The checks, in order: the description and its rate; heartbeats and
-//! their period; the mocap rate; the pusher-state rate; on lifting cells
+//! their period; the mocap rate; the pusher-state rate; the claim (cells
+//! with exclusive control: the checker claims the cell and renews the
+//! claim while it runs); on lifting cells
 //! LIFT, LOWER, a LOWER halted part-way and the rules of height; on planar
 //! cells the rejection of LIFT; then MOVE_TO and PUSH_STEP, completion
 //! reporting, duplicate seqs, the speed bound, rejections, HALT, keepalives
-//! and the command timeout; on simulated cells a CellReset. The pusher only
+//! and the command timeout; a second controller refused, and its HALT
+//! obeyed; on simulated cells a CellReset; the release of the claim. The
+//! pusher only
 //! ever moves lowered on a straight "track" kept `object_clearance` from
 //! the object's mocap origin (lifted, it may cross the object).
 
+mod claims;
 mod ctx;
 mod motion;
 mod plan;
@@ -131,6 +136,7 @@ pub const CHECKS: &[&str] = &[
     "heartbeat_rate",
     "mocap_rate",
     "pusher_state_rate_still",
+    "claim",
     "lift",
     "lift_when_lifted",
     "reject_push_step_lifted",
@@ -152,10 +158,13 @@ pub const CHECKS: &[&str] = &[
     "halt",
     "resume_after_halt",
     "lift_replaces_move",
+    "refuse_second_controller",
+    "halt_from_second_controller",
     "keepalive",
     "command_timeout",
     "timeout_ignores_duplicates",
     "reset",
+    "claim_release",
     "payloads_valid",
 ];
 

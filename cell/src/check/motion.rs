@@ -5,7 +5,7 @@
 
 use super::ctx::{ARRIVAL, Ctx, MIN_TRACK, Res, Want, describe, dist, last_seen, secs, xy};
 use super::plan;
-use super::{CHECKS, timing};
+use super::{CHECKS, claims, timing};
 use crate::codec::{cell_status, effective_height, halt_cause, pusher_height};
 use crate::msg::{CellStatus, CommandMode, HaltCause, PusherHeight};
 use std::time::Instant;
@@ -18,6 +18,7 @@ pub(crate) fn run(cx: &mut Ctx) {
     {
         cx.block(&why);
     }
+    cx.run("claim", claims::take);
     let can_lift = cx.desc.as_ref().is_some_and(|d| d.can_lift);
     if can_lift {
         lifting(cx);
@@ -26,6 +27,7 @@ pub(crate) fn run(cx: &mut Ctx) {
     }
     common(cx);
     cx.run("reset", timing::reset);
+    cx.run("claim_release", claims::release);
     let order = |n: &str| CHECKS.iter().position(|c| *c == n).unwrap_or(usize::MAX);
     for &name in CHECKS {
         if name != "payloads_valid" && !cx.checks.iter().any(|c| c.name == name) {
@@ -440,6 +442,8 @@ fn common(cx: &mut Ctx) {
     if can_lift {
         cx.run("lift_replaces_move", lift_replaces_move);
     }
+    cx.run("refuse_second_controller", claims::refuse_second);
+    cx.run("halt_from_second_controller", claims::halt_from_second);
     cx.run("keepalive", timing::keepalive);
     cx.run("command_timeout", |cx| timing::timeout(cx, false));
     cx.run("timeout_ignores_duplicates", |cx| timing::timeout(cx, true));
@@ -489,16 +493,10 @@ fn duplicate_seq(cx: &mut Ctx) -> Res {
 }
 
 fn halt(cx: &mut Ctx) -> Res {
-    let v = cx.v;
-    let to = cx.away((v * 1.0).min(cx.room()));
-    let (n, sent) = cx.probe.send(CommandMode::MoveTo, to[0], to[1], v);
-    if let Err(last) = cx
-        .probe
-        .wait_state(sent, secs(1.0), |s| (s.last_command_seq >= n && s.moving).then_some(()))
-    {
-        cx.stop();
-        return Res::Fail(format!("expected MOVE_TO seq {n} to start moving; {}", last_seen(last)));
-    }
+    let sent = match cx.start_move() {
+        Ok((_, sent)) => sent,
+        Err(r) => return r,
+    };
     std::thread::sleep(secs(0.1));
     let (h, at) = cx.probe.send(CommandMode::Halt, 0.0, 0.0, 0.0);
     let hb = cx.probe.wait_heartbeat(at, secs(0.5), |hb| {
@@ -551,15 +549,8 @@ fn halt(cx: &mut Ctx) -> Res {
 }
 
 fn lift_replaces_move(cx: &mut Ctx) -> Res {
-    let v = cx.v;
-    let to = cx.away((v * 1.0).min(cx.room()));
-    let (n, sent) = cx.probe.send(CommandMode::MoveTo, to[0], to[1], v);
-    if let Err(last) = cx
-        .probe
-        .wait_state(sent, secs(1.0), |s| (s.last_command_seq >= n && s.moving).then_some(()))
-    {
-        cx.stop();
-        return Res::Fail(format!("expected MOVE_TO seq {n} to start moving; {}", last_seen(last)));
+    if let Err(r) = cx.start_move() {
+        return r;
     }
     std::thread::sleep(secs(0.05));
     let (l, at) = cx.probe.send(CommandMode::Lift, 0.0, 0.0, 0.0);

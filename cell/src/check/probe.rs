@@ -4,7 +4,10 @@
 
 use crate::codec::{CellError, Validate, decode};
 use crate::keys::CellKeys;
-use crate::msg::{CellDescription, CellReset, CommandMode, Heartbeat, MocapSample, PusherCommand, PusherState};
+use crate::msg::{
+    CellClaim, CellDescription, CellReset, CommandMode, Heartbeat, MocapSample, PusherCommand, PusherState,
+};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -43,6 +46,14 @@ pub(crate) struct Probe {
     controller: String,
     /// The seq of the last command sent.
     pub seq: u64,
+    /// Raised while a thread renews our claim (revision 3).
+    renewing: Option<Arc<AtomicBool>>,
+}
+
+impl Drop for Probe {
+    fn drop(&mut self) {
+        self.stop_renewing();
+    }
 }
 
 fn subscribe<M: prost::Message + Default + Validate + Send + 'static>(
@@ -100,7 +111,64 @@ impl Probe {
             _subscribers: subs,
             controller: controller.to_string(),
             seq: 0,
+            renewing: None,
         })
+    }
+
+    pub fn controller(&self) -> &str {
+        &self.controller
+    }
+
+    /// Publishes a CellClaim from `controller` (revision 3).
+    pub fn claim_as(&self, controller: &str, release: bool) -> Instant {
+        let c = CellClaim {
+            controller: controller.to_string(),
+            release,
+            stamp: 0.0,
+        };
+        let at = Instant::now();
+        let _ = self
+            .session
+            .put(self.keys.claim.clone(), crate::codec::encode(&c))
+            .encoding(Encoding::APPLICATION_PROTOBUF)
+            .wait();
+        at
+    }
+
+    /// Renews our claim every `period` on a thread of its own until
+    /// [`Probe::stop_renewing`] (or the probe is dropped).
+    pub fn start_renewing(&mut self, period: Duration) {
+        self.stop_renewing();
+        let flag = Arc::new(AtomicBool::new(true));
+        let (session, key, run) = (self.session.clone(), self.keys.claim.clone(), flag.clone());
+        let payload = crate::codec::encode(&CellClaim {
+            controller: self.controller.clone(),
+            release: false,
+            stamp: 0.0,
+        });
+        let spawned = std::thread::Builder::new()
+            .name("cell-check-claim".into())
+            .spawn(move || {
+                while run.load(Ordering::SeqCst) {
+                    let _ = session
+                        .put(key.clone(), payload.clone())
+                        .encoding(Encoding::APPLICATION_PROTOBUF)
+                        .wait();
+                    let end = Instant::now() + period;
+                    while run.load(Ordering::SeqCst) && Instant::now() < end {
+                        std::thread::sleep(Duration::from_millis(5));
+                    }
+                }
+            });
+        if spawned.is_ok() {
+            self.renewing = Some(flag);
+        }
+    }
+
+    pub fn stop_renewing(&mut self) {
+        if let Some(f) = self.renewing.take() {
+            f.store(false, Ordering::SeqCst);
+        }
     }
 
     pub fn cell_id(&self) -> &str {
@@ -120,13 +188,19 @@ impl Probe {
 
     /// Sends a command with a given seq and raw mode value.
     pub fn send_seq(&self, seq: u64, mode: i32, x: f64, y: f64, speed: f64) -> Instant {
+        let controller = self.controller.clone();
+        self.send_as(&controller, seq, mode, x, y, speed)
+    }
+
+    /// Sends a command as another controller.
+    pub fn send_as(&self, controller: &str, seq: u64, mode: i32, x: f64, y: f64, speed: f64) -> Instant {
         let cmd = PusherCommand {
             seq,
             mode,
             x,
             y,
             speed,
-            controller: self.controller.clone(),
+            controller: controller.to_string(),
             stamp: 0.0,
         };
         let at = Instant::now();
@@ -208,6 +282,9 @@ impl Probe {
         self.wait_for(|l| &l.states, since, timeout, f)
     }
 
+    // The error is the last heartbeat seen, once per wait: its size (the
+    // claim's strings since revision 3) does not matter.
+    #[allow(clippy::result_large_err)]
     pub fn wait_heartbeat<R>(
         &self,
         since: Instant,

@@ -15,17 +15,27 @@
 //!   `last_command_seq`, `moving`, `status`, `halt_cause`, `rejected_seq`,
 //!   `height`): completion ends the wait, the cell's own command timeout is
 //!   recoverable, a rejection of our command or a halt we did not ask for
-//!   aborts with the cell's reason.
+//!   aborts with the cell's reason;
+//! - on a cell with exclusive control (revision 3, `claim_ttl_s > 0`),
+//!   renews its claim every `claim_ttl_s / 4`, and aborts if the cell
+//!   refuses one of its commands or names another holder. The claim is
+//!   taken when the link opens (waiting up to the connect timeout for a
+//!   claim held by someone else to be released or to lapse) and released
+//!   when the link is dropped.
+//!
+//! Each link has its own controller name, `{LiveConfig::controller}#{pid}.{n}`,
+//! so that two controllers of the same configuration (two live slots of a
+//! worker, two `switchpush live` processes) never share a claim.
 
 use super::{LiveConfig, LiveError};
 use std::collections::VecDeque;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
 use std::time::{Duration, Instant};
 use switchpush_cell::msg::{
-    CellDescription, CellStatus, CommandMode, HaltCause, Heartbeat, MocapSample, PusherCommand, PusherHeight,
-    PusherState,
+    CellClaim, CellDescription, CellStatus, CommandMode, HaltCause, Heartbeat, MocapSample, PusherCommand,
+    PusherHeight, PusherState,
 };
 use switchpush_cell::{CellKeys, Validate, check_command, decode, encode};
 use switchpush_core::geometry::Pose;
@@ -83,7 +93,20 @@ pub struct CellLink {
     rx: Receiver<Event>,
     tx: Sender<Event>,
     publisher: zenoh::pubsub::Publisher<'static>,
+    claim_publisher: zenoh::pubsub::Publisher<'static>,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    /// Our `controller` string: the configured name made unique.
+    name: String,
+    /// Whether we hold (or renew) a claim on the cell, and when we last
+    /// sent it.
+    claimed: Option<Instant>,
+    /// The seq of our last HALT: a cell halted by it reports it as its
+    /// `last_command_seq` ...
+    our_halt: u64,
+    /// ... and whether the cell went HALTED by a HALT we did not send (a
+    /// second controller's, or an operator's): the episode aborts, even
+    /// between two of our commands.
+    foreign_halt: bool,
     seq: u64,
     /// Recent mocap samples, oldest first, with their arrival.
     pub(crate) mocap: VecDeque<(MocapSample, Instant)>,
@@ -142,6 +165,9 @@ fn subscribe<M: prost::Message + Default + Validate + 'static>(
         .map_err(|e| LiveError::Zenoh(e.to_string()))
 }
 
+/// Makes each link's controller name unique within the process.
+static LINKS: AtomicU64 = AtomicU64::new(0);
+
 fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
@@ -159,14 +185,25 @@ impl CellLink {
             subscribe(session, &keys.mocap, &tx, Event::Mocap)?,
             subscribe(session, &keys.pusher_state, &tx, Event::Pusher)?,
         ];
-        let publisher = session
-            .declare_publisher(keys.command.clone())
-            .encoding(Encoding::APPLICATION_PROTOBUF)
-            .congestion_control(zenoh::qos::CongestionControl::Block)
-            .priority(zenoh::qos::Priority::RealTime)
-            .express(true)
-            .wait()
-            .map_err(zerr)?;
+        // Commands and claims: blocking, real-time priority, no batching.
+        let declare = |key: &str| {
+            session
+                .declare_publisher(key.to_string())
+                .encoding(Encoding::APPLICATION_PROTOBUF)
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .priority(zenoh::qos::Priority::RealTime)
+                .express(true)
+                .wait()
+                .map_err(zerr)
+        };
+        let publisher = declare(&keys.command)?;
+        let claim_publisher = declare(&keys.claim)?;
+        let name = format!(
+            "{}#{}.{}",
+            config.controller,
+            std::process::id(),
+            LINKS.fetch_add(1, Ordering::Relaxed) + 1
+        );
         let mut link = CellLink {
             keys,
             heartbeat_hold: config.heartbeat_timeout,
@@ -175,7 +212,12 @@ impl CellLink {
             rx,
             tx,
             publisher,
+            claim_publisher,
             _subscribers: subscribers,
+            name,
+            claimed: None,
+            our_halt: 0,
+            foreign_halt: false,
             seq: 0,
             mocap: VecDeque::with_capacity(HISTORY),
             pusher: None,
@@ -192,7 +234,104 @@ impl CellLink {
             recoveries: Vec::new(),
         };
         link.connect()?;
+        link.claim()?;
         Ok(link)
+    }
+
+    fn cell_error(&self, message: String) -> LiveError {
+        LiveError::Cell {
+            cell: self.keys.cell_id.clone(),
+            message,
+        }
+    }
+
+    /// Our name in the commands' `controller` field and in our claim.
+    pub fn controller_name(&self) -> &str {
+        &self.name
+    }
+
+    /// Whether the cell serves one controller at a time (revision 3).
+    fn claims(&self) -> bool {
+        self.description.claim_ttl_s > 0.0
+    }
+
+    fn claim_period(&self) -> Duration {
+        Duration::from_secs_f64((self.description.claim_ttl_s / 4.0).clamp(0.01, 60.0))
+    }
+
+    fn put_claim(&mut self, release: bool) {
+        let c = CellClaim {
+            controller: self.name.clone(),
+            release,
+            stamp: 0.0,
+        };
+        if let Err(e) = self.claim_publisher.put(encode(&c)).wait() {
+            tracing::warn!(cell = %self.keys.cell_id, "could not publish a claim: {e}");
+        }
+    }
+
+    /// Claims the cell (revision 3): publishes the claim until a heartbeat
+    /// names us the holder, up to the connect timeout.
+    fn claim(&mut self) -> Result<(), LiveError> {
+        if !self.claims() {
+            return Ok(());
+        }
+        let deadline = Instant::now() + self.config.connect_timeout;
+        let mut next = Instant::now();
+        loop {
+            let now = Instant::now();
+            if now >= next {
+                self.put_claim(false);
+                next = now + Duration::from_millis(100);
+            }
+            if let Some((h, _)) = &self.heartbeat
+                && h.claimed_by == self.name
+            {
+                self.claimed = Some(now);
+                return Ok(());
+            }
+            if now >= deadline {
+                let (holder, left) = self
+                    .heartbeat
+                    .as_ref()
+                    .map(|(h, _)| (h.claimed_by.clone(), h.claim_remaining_s))
+                    .unwrap_or_default();
+                let message = if holder.is_empty() {
+                    format!(
+                        "the cell did not grant our claim ({}) within {:.1} s",
+                        self.name,
+                        self.config.connect_timeout.as_secs_f64()
+                    )
+                } else {
+                    format!(
+                        "the cell is claimed by {holder:?} ({left:.1} s left unless renewed): another controller is using it"
+                    )
+                };
+                return Err(self.cell_error(message));
+            }
+            match self.rx.recv_timeout(Duration::from_millis(5).min(deadline - now)) {
+                Ok(Event::Cancel(reason)) => return Err(self.cell_error(reason)),
+                Ok(e) => self.absorb(e),
+                Err(_) => {}
+            }
+        }
+    }
+
+    /// Renews our claim when it is due.
+    fn renew_claim(&mut self, now: Instant) {
+        if let Some(sent) = self.claimed
+            && now - sent >= self.claim_period()
+        {
+            self.put_claim(false);
+            self.claimed = Some(now);
+        }
+    }
+
+    /// Gives the claim up (also done when the link is dropped).
+    pub fn release(&mut self) {
+        if self.claimed.take().is_some() {
+            self.put_claim(true);
+        }
     }
 
     fn connect(&mut self) -> Result<(), LiveError> {
@@ -225,12 +364,7 @@ impl CellLink {
             }
             match self.rx.recv_timeout(deadline - now) {
                 Ok(Event::Description(d)) => description = Some(d),
-                Ok(Event::Cancel(reason)) => {
-                    return Err(LiveError::Cell {
-                        cell: self.keys.cell_id.clone(),
-                        message: reason,
-                    });
-                }
+                Ok(Event::Cancel(reason)) => return Err(self.cell_error(reason)),
                 Ok(e) => self.absorb(e),
                 Err(_) => {}
             }
@@ -310,6 +444,19 @@ impl CellLink {
                     .as_ref()
                     .is_none_or(|(last, _)| p.seq > last.seq || p.seq == 0)
                 {
+                    let by_halt = |s: &PusherState| {
+                        s.status == CellStatus::Halted as i32 && s.halt_cause == HaltCause::HaltCommand as i32
+                    };
+                    // Newly halted by a HALT that is not our last command (a
+                    // HALT from a controller without the claim leaves
+                    // last_command_seq alone; revision 2 cells set it to
+                    // the other controller's seq).
+                    if by_halt(&p)
+                        && p.last_command_seq != self.our_halt
+                        && self.pusher.as_ref().is_some_and(|(q, _)| !by_halt(q))
+                    {
+                        self.foreign_halt = true;
+                    }
                     self.pusher = Some((p, at));
                 }
             }
@@ -332,6 +479,7 @@ impl CellLink {
         self.active = None;
         self.awaiting = None;
         let cmd = self.command(CommandMode::Halt, 0.0, 0.0, 0.0);
+        self.our_halt = cmd.seq;
         if let Err(e) = self.publisher.put(encode(&cmd)).wait() {
             tracing::error!(cell = %self.keys.cell_id, "could not publish HALT: {e}");
         }
@@ -345,7 +493,7 @@ impl CellLink {
             x,
             y,
             speed,
-            controller: self.config.controller.clone(),
+            controller: self.name.clone(),
             stamp: 0.0,
         }
     }
@@ -445,6 +593,7 @@ impl CellLink {
             // for a while must not mistake queued samples for a pause.
             self.drain()?;
             let now = Instant::now();
+            self.renew_claim(now);
             self.check_health(now)?;
             if let Some(reason) = self.check_command_outcome()? {
                 return Err(Interrupt::Halted(reason));
@@ -493,7 +642,9 @@ impl CellLink {
     /// Drains waiting events without blocking and checks the cell's health.
     pub(crate) fn poll(&mut self) -> Result<(), PlantError> {
         self.drain()?;
-        self.check_health(Instant::now())
+        let now = Instant::now();
+        self.renew_claim(now);
+        self.check_health(now)
     }
 
     /// Takes in every event waiting in the channel, without blocking.
@@ -518,6 +669,23 @@ impl CellLink {
         {
             let reason = h.reason.clone();
             return Err(self.abort(format!("cell fault: {reason}")));
+        }
+        if std::mem::take(&mut self.foreign_halt) {
+            let halted =
+                |h: &Heartbeat| h.status == CellStatus::Halted as i32 && h.halt_cause == HaltCause::HaltCommand as i32;
+            let why = self.reason_when(halted);
+            return Err(self.abort(format!("halted by a HALT we did not send: {why}")));
+        }
+        if self.claimed.is_some()
+            && let Some((h, _)) = &self.heartbeat
+            && !h.claimed_by.is_empty()
+            && h.claimed_by != self.name
+        {
+            let holder = h.claimed_by.clone();
+            return Err(self.abort(format!(
+                "lost the claim on the cell: it is claimed by {holder:?} (ours: {})",
+                self.name
+            )));
         }
         let gaps = [
             (
@@ -571,6 +739,18 @@ impl CellLink {
             return Ok(None);
         };
         let (rejected, accepted) = (p.rejected_seq, p.last_command_seq);
+        if let Some((h, _)) = &self.heartbeat
+            && h.refused_controller == self.name
+            && h.refused_seq >= seq
+        {
+            let reason = format!(
+                "cell refused command seq {} ({}): {}",
+                h.refused_seq,
+                mode.as_str_name(),
+                h.refused_reason
+            );
+            return Err(self.abort(reason));
+        }
         if rejected >= seq {
             let why = self.reason_when(|h| h.rejected_seq >= seq && h.halt_cause == HaltCause::Rejected as i32);
             let reason = format!("cell rejected command seq {rejected} ({}): {why}", mode.as_str_name());
@@ -703,5 +883,11 @@ impl CellLink {
             .as_ref()
             .map(|(p, at)| (p.x, p.y, Some(*at)))
             .unwrap_or((f64::NAN, f64::NAN, None))
+    }
+}
+
+impl Drop for CellLink {
+    fn drop(&mut self) {
+        self.release();
     }
 }
