@@ -661,6 +661,14 @@ impl Api {
         })
     }
 
+    /// A worker process died: its tasks end their attempts now
+    /// ([`crate::Store::release_worker`]).
+    pub async fn release_worker(&self, worker: &str, reason: &str) -> Result<Vec<String>, ApiError> {
+        let ids = self.store.release_worker(worker, reason).await?;
+        tracing::warn!(worker, tasks = ?ids, "worker released by its supervisor: {reason}");
+        Ok(ids)
+    }
+
     pub async fn complete(&self, lease_id: &str, outcome: &Outcome) -> Result<Task, ApiError> {
         let t = self.store.complete(lease_id, outcome).await?;
         tracing::info!(task = %t.id, state = ?t.state, "task completed");

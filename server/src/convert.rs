@@ -394,6 +394,7 @@ pub fn task(x: &t::Task) -> pb::Task {
         result_json: x.result_json.clone(),
         created_unix_ms: x.created_unix_ms,
         updated_unix_ms: x.updated_unix_ms,
+        last_failure: x.last_failure.clone(),
     }
 }
 

@@ -311,6 +311,15 @@ impl WorkerService for Grpc {
             .map(|t| convert::task(&t)))
     }
 
+    async fn release_worker(&self, req: Request<pb::ReleaseWorkerRequest>) -> Reply<pb::ReleaseWorkerResponse> {
+        let r = req.get_ref();
+        ok(self
+            .api
+            .release_worker(&r.worker_id, &r.reason)
+            .await
+            .map(|task_ids| pb::ReleaseWorkerResponse { task_ids }))
+    }
+
     // The reads a task needs, with worker credentials.
 
     async fn get_object(&self, req: Request<pb::GetObjectRequest>) -> Reply<pb::ObjectVersion> {

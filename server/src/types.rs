@@ -541,6 +541,11 @@ pub struct Task {
     pub result_json: String,
     pub created_unix_ms: i64,
     pub updated_unix_ms: i64,
+    /// Why the task's most recent attempt that ended without a result
+    /// ended (its lease lapsed, or its worker process died and why); empty
+    /// while none has. Kept as history after a later attempt succeeds.
+    #[serde(default)]
+    pub last_failure: String,
 }
 
 impl Task {

@@ -114,6 +114,31 @@ impl ZenohArgs {
         o.multicast_scouting = self.multicast_scouting;
         self.security.apply(o)
     }
+
+    /// These flags as a command line again (for `serve`'s embedded worker,
+    /// a child process that takes them as `switchpush worker` does).
+    pub fn to_args(&self) -> Vec<String> {
+        let mut v = Vec::new();
+        let path = |p: &std::path::Path| p.display().to_string();
+        for e in &self.connect {
+            v.extend(["--zenoh-connect".to_string(), e.clone()]);
+        }
+        for e in &self.listen {
+            v.extend(["--zenoh-listen".to_string(), e.clone()]);
+        }
+        if self.multicast_scouting {
+            v.push("--multicast-scouting".into());
+        }
+        if let Some(c) = &self.security.config {
+            v.extend(["--zenoh-config".to_string(), path(c)]);
+        }
+        if let Some(t) = self.security.tls.files() {
+            v.extend(["--zenoh-tls-ca".to_string(), path(&t.ca)]);
+            v.extend(["--zenoh-tls-cert".to_string(), path(&t.cert)]);
+            v.extend(["--zenoh-tls-key".to_string(), path(&t.key)]);
+        }
+        v
+    }
 }
 
 #[derive(Args)]

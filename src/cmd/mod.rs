@@ -4,6 +4,7 @@ pub mod cell_check;
 pub mod cell_sim;
 pub mod client;
 pub mod common;
+pub mod embedded;
 pub mod episode;
 pub mod eval;
 pub mod live;

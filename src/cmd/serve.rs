@@ -45,6 +45,11 @@ pub struct ServeArgs {
     /// Concurrent tasks of the embedded worker [default: 1].
     #[arg(long = "worker-slots")]
     worker_slots: Option<usize>,
+    /// The embedded worker's memory limit (MiB), 256 to 1048576: it runs as
+    /// a child process, and a job that allocates past this fails there,
+    /// not in the server [default: half the machine's memory].
+    #[arg(long = "worker-memory-mb", value_name = "MIB")]
+    worker_memory_mb: Option<u64>,
     /// Lease length (s) when a worker asks for the default, 1 to 600
     /// [default: 30].
     #[arg(long = "lease-seconds")]
@@ -193,11 +198,12 @@ struct ServeFile {
     worker_tokens: Option<Vec<String>>,
     embedded_worker: Option<bool>,
     worker_slots: Option<usize>,
+    worker_memory_mb: Option<u64>,
     lease_seconds: Option<u32>,
     max_attempts: Option<u32>,
 }
 
-const SERVE_KEYS: [&str; 9] = [
+const SERVE_KEYS: [&str; 10] = [
     "grpc_addr",
     "http_addr",
     "db",
@@ -205,6 +211,7 @@ const SERVE_KEYS: [&str; 9] = [
     "worker_tokens",
     "embedded_worker",
     "worker_slots",
+    "worker_memory_mb",
     "lease_seconds",
     "max_attempts",
 ];
@@ -219,6 +226,7 @@ impl ServeFile {
             worker_tokens: f.take("worker_tokens")?,
             embedded_worker: f.take("embedded_worker")?,
             worker_slots: f.take("worker_slots")?,
+            worker_memory_mb: f.take("worker_memory_mb")?,
             lease_seconds: f.take("lease_seconds")?,
             max_attempts: f.take("max_attempts")?,
         };
@@ -237,10 +245,16 @@ pub struct ServeSettings {
     pub worker_tokens: Vec<String>,
     pub embedded_worker: bool,
     pub worker_slots: usize,
+    /// The embedded worker's memory limit (MiB); `None`: none (the
+    /// machine's memory could not be read).
+    pub worker_memory_mb: Option<u64>,
     pub lease_seconds: u32,
     pub max_attempts: u32,
     /// The embedded worker's zenoh session (cells).
     pub zenoh: switchpush_cell::ZenohOptions,
+    /// The same as `switchpush worker` flags, for the embedded worker's
+    /// command line.
+    pub zenoh_args: Vec<String>,
 }
 
 /// Flags > environment > config file > defaults.
@@ -273,12 +287,24 @@ pub fn settings(a: &ServeArgs, env: Env) -> Result<ServeSettings> {
             .unwrap_or_default(),
         embedded_worker: !a.no_worker && file.embedded_worker.unwrap_or(true),
         zenoh: a.zenoh.controller(),
+        zenoh_args: a.zenoh.to_args(),
         worker_slots: a.worker_slots.or(file.worker_slots).unwrap_or(1),
+        worker_memory_mb: a
+            .worker_memory_mb
+            .or(file.worker_memory_mb)
+            .or_else(|| machine_memory_mb().map(|m| (m / 2).clamp(MIN_WORKER_MEMORY_MB, MAX_WORKER_MEMORY_MB))),
         lease_seconds: a.lease_seconds.or(file.lease_seconds).unwrap_or(30),
         max_attempts: a.max_attempts.or(file.max_attempts).unwrap_or(3),
     };
     if s.worker_slots == 0 {
         bail!("worker_slots (--worker-slots): must be at least 1");
+    }
+    if let Some(m) = s.worker_memory_mb
+        && !(MIN_WORKER_MEMORY_MB..=MAX_WORKER_MEMORY_MB).contains(&m)
+    {
+        bail!(
+            "worker_memory_mb (--worker-memory-mb): must be {MIN_WORKER_MEMORY_MB} to {MAX_WORKER_MEMORY_MB} MiB, got {m}"
+        );
     }
     if !(1..=600).contains(&s.lease_seconds) {
         bail!(
@@ -293,6 +319,29 @@ pub fn settings(a: &ServeArgs, env: Env) -> Result<ServeSettings> {
         s.zenoh.to_config().context("zenoh (--zenoh-*)")?;
     }
     Ok(s)
+}
+
+/// Bounds of the embedded worker's memory limit (MiB), as `worker
+/// --memory-limit-mb` takes them.
+const MIN_WORKER_MEMORY_MB: u64 = 256;
+const MAX_WORKER_MEMORY_MB: u64 = 1 << 20;
+
+/// The machine's memory (MiB) from /proc/meminfo's MemTotal.
+fn machine_memory_mb() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    mem_total_mb(&text)
+}
+
+fn mem_total_mb(meminfo: &str) -> Option<u64> {
+    let line = meminfo.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kib: u64 = line
+        .trim_start_matches("MemTotal:")
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kib / 1024)
 }
 
 /// Logs of the server and the worker on stderr: `RUST_LOG` sets the
@@ -336,6 +385,52 @@ pub fn dial_addr(a: SocketAddr) -> SocketAddr {
     }
 }
 
+/// The embedded worker's command line: `switchpush worker --supervised`
+/// with this server's address, lease and slots, the zenoh flags `serve` was
+/// given, and the first worker token in its environment.
+fn embedded_worker(s: &ServeSettings, tokens: &[String], grpc_addr: SocketAddr) -> super::embedded::ChildSpec {
+    let server = format!("http://{}", dial_addr(grpc_addr));
+    let worker_id = format!("embedded-{}", std::process::id());
+    // The server's lease length, heartbeating well within it.
+    let heartbeat = Duration::from_secs(5).min(Duration::from_secs(s.lease_seconds.into()) / 3);
+    let mut args: Vec<String> = [
+        "worker",
+        "--supervised",
+        "--server",
+        &server,
+        "--slots",
+        &s.worker_slots.to_string(),
+        "--lease-seconds",
+        &s.lease_seconds.to_string(),
+        "--heartbeat-seconds",
+        &heartbeat.as_secs_f64().to_string(),
+        // A single-machine install runs live episodes too, on cells that
+        // listen on tcp/127.0.0.1:7447 (e.g. `switchpush cell-sim`), on a
+        // live slot of its own (training never takes it).
+        "--live",
+    ]
+    .iter()
+    .map(|a| a.to_string())
+    .collect();
+    if let Some(m) = s.worker_memory_mb {
+        args.extend(["--memory-limit-mb".to_string(), m.to_string()]);
+    }
+    args.extend(s.zenoh_args.iter().cloned());
+    let token = tokens.first().cloned();
+    let mut env = vec![("SWITCHPUSH_WORKER_TOKEN".to_string(), token.clone().unwrap_or_default())];
+    // The child takes its settings from these flags alone, not from a
+    // config file or variables meant for `serve`.
+    env.push(("SWITCHPUSH_CONFIG".to_string(), String::new()));
+    super::embedded::ChildSpec {
+        program: std::env::current_exe().unwrap_or_else(|_| PathBuf::from("switchpush")),
+        args,
+        env,
+        server,
+        token,
+        worker_id,
+    }
+}
+
 pub fn run(a: ServeArgs) -> Result<()> {
     let s = settings(&a, &process_env)?;
     init_tracing();
@@ -359,21 +454,9 @@ async fn serve(s: ServeSettings) -> Result<()> {
         .await
         .with_context(|| format!("http_addr (--http-addr) {}", s.http_addr))?;
     let (grpc_addr, http_addr) = (grpc.local_addr()?, http.local_addr()?);
-    let worker_config = s.embedded_worker.then(|| {
-        let mut w = switchpush_worker::WorkerConfig::new(format!("http://{}", dial_addr(grpc_addr)));
-        w.token = config.worker_tokens.first().cloned();
-        w.worker_id = format!("embedded-{}", std::process::id());
-        w.slots = s.worker_slots;
-        // The server's lease length, heartbeating well within it.
-        w.lease_seconds = s.lease_seconds;
-        w.heartbeat = Duration::from_secs(5).min(Duration::from_secs(s.lease_seconds.into()) / 3);
-        // A single-machine install runs live episodes too, on cells that
-        // listen on tcp/127.0.0.1:7447 (e.g. `switchpush cell-sim`), on a
-        // live slot of their own (training never takes it).
-        w.live_episodes = true;
-        w.zenoh = s.zenoh.clone();
-        w
-    });
+    let worker = s
+        .embedded_worker
+        .then(|| embedded_worker(&s, &config.worker_tokens, grpc_addr));
     let open = config.client_tokens.is_empty() || config.worker_tokens.is_empty();
 
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
@@ -388,12 +471,13 @@ async fn serve(s: ServeSettings) -> Result<()> {
     if open {
         println!("warning: no client and/or worker tokens configured: running without authentication (loopback only)");
     }
-    let mut worker = worker_config.map(|w| {
+    let worker = worker.map(|w| {
         println!(
-            "embedded worker: {} training slot(s), {} live slot(s)",
-            w.slots, w.live_slots
+            "embedded worker: {} training slot(s), 1 live slot, memory limit {}, as a supervised child process",
+            s.worker_slots,
+            s.worker_memory_mb.map_or("none".to_string(), |m| format!("{m} MiB"))
         );
-        tokio::spawn(switchpush_worker::run(w, wait(stop_rx.clone())))
+        super::embedded::Supervisor::start(w, tokio::runtime::Handle::current())
     });
     println!("press Ctrl-C to stop");
     tokio::select! {
@@ -406,11 +490,11 @@ async fn serve(s: ServeSettings) -> Result<()> {
     }
     println!("stopping");
     let _ = stop_tx.send(true);
-    if let Some(w) = worker.take() {
-        match tokio::time::timeout(Duration::from_secs(10), w).await {
-            Ok(r) => r.context("worker task")??,
-            Err(_) => eprintln!("warning: the embedded worker did not stop within 10 s"),
-        }
+    if let Some(w) = worker {
+        // Its stdin closes; it has 10 s to stop before it is killed.
+        tokio::task::spawn_blocking(move || w.stop())
+            .await
+            .context("stopping the embedded worker")?;
     }
     tokio::time::timeout(Duration::from_secs(30), server)
         .await
@@ -537,5 +621,70 @@ server = "http://ignored-by-serve:1"
         // An environment variable that does not parse is named too.
         let e = settings(&args(&[]), &env_of(&[("SWITCHPUSH_GRPC_ADDR", "nope")])).unwrap_err();
         assert!(e.to_string().starts_with("SWITCHPUSH_GRPC_ADDR: "), "{e}");
+        let e = settings(&args(&["--worker-memory-mb", "8"]), &env_of(&[])).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("worker_memory_mb (--worker-memory-mb): must be 256 to"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_embedded_worker_is_limited_to_half_the_machine_by_default() {
+        assert_eq!(
+            mem_total_mb("MemTotal:       24576000 kB\nMemFree: 1 kB\n"),
+            Some(24000)
+        );
+        assert_eq!(mem_total_mb("MemFree: 1 kB\n"), None);
+        let s = settings(&args(&[]), &env_of(&[])).unwrap();
+        let half = machine_memory_mb().map(|m| (m / 2).clamp(256, 1 << 20));
+        assert!(half.is_some(), "/proc/meminfo has MemTotal on Linux");
+        assert_eq!(s.worker_memory_mb, half);
+        let s = settings(&args(&["--worker-memory-mb", "512"]), &env_of(&[])).unwrap();
+        assert_eq!(s.worker_memory_mb, Some(512));
+    }
+
+    #[test]
+    fn the_embedded_worker_gets_the_servers_lease_slots_and_zenoh_flags() {
+        let s = settings(
+            &args(&[
+                "--worker-slots",
+                "2",
+                "--lease-seconds",
+                "9",
+                "--zenoh-connect",
+                "tcp/127.0.0.1:7999",
+                "--worker-memory-mb",
+                "900",
+            ]),
+            &env_of(&[]),
+        )
+        .unwrap();
+        let spec = embedded_worker(&s, &["w-secret".to_string()], "0.0.0.0:5005".parse().unwrap());
+        let a = spec.args.join(" ");
+        assert!(
+            a.starts_with("worker --supervised --server http://127.0.0.1:5005 --slots 2"),
+            "{a}"
+        );
+        // Each child leases as embedded-PID.N (the supervisor adds --id).
+        assert!(!a.contains("--id"), "{a}");
+        assert_eq!(spec.worker_id, format!("embedded-{}", std::process::id()));
+        for want in [
+            "--lease-seconds 9",
+            "--heartbeat-seconds 3",
+            "--live",
+            "--memory-limit-mb 900",
+            "--zenoh-connect tcp/127.0.0.1:7999",
+        ] {
+            assert!(a.contains(want), "{want}: {a}");
+        }
+        // The token is in the environment, not on the command line.
+        assert!(!a.contains("w-secret"), "{a}");
+        assert!(
+            spec.env
+                .contains(&("SWITCHPUSH_WORKER_TOKEN".to_string(), "w-secret".to_string()))
+        );
+        assert_eq!(spec.token.as_deref(), Some("w-secret"));
+        assert_eq!(spec.server, "http://127.0.0.1:5005");
     }
 }

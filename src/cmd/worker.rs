@@ -53,6 +53,18 @@ pub struct WorkerArgs {
     /// zenoh_tls_key).
     #[command(flatten)]
     zenoh: super::live::ZenohArgs,
+    /// Cap this process's data memory (heap and anonymous mappings) at
+    /// this many MiB, 256 to 1048576: an allocation past it fails, and the
+    /// worker aborts saying so, instead of the machine running out
+    /// [default: no limit].
+    #[arg(long = "memory-limit-mb", value_name = "MIB",
+          value_parser = clap::value_parser!(u64).range(256..=1 << 20))]
+    memory_limit_mb: Option<u64>,
+    /// Run under a supervisor (`serve`'s embedded worker): stop when stdin
+    /// closes (the supervisor stopped or died), and be the process the
+    /// kernel's OOM killer takes first.
+    #[arg(long, hide = true)]
+    supervised: bool,
 }
 
 const WORKER_KEYS: [&str; 15] = [
@@ -191,6 +203,21 @@ fn settings_unchecked(a: &WorkerArgs, env: Env) -> Result<switchpush_worker::Wor
 pub fn run(a: WorkerArgs) -> Result<()> {
     let c = settings(&a, &process_env)?;
     super::serve::init_tracing();
+    if let Some(mib) = a.memory_limit_mb {
+        // The soft limit; the hard one stays as inherited (never raised).
+        let (_, hard) = rlimit::Resource::DATA.get().context("reading RLIMIT_DATA")?;
+        let bytes = (mib << 20).min(hard);
+        rlimit::Resource::DATA
+            .set(bytes, hard)
+            .with_context(|| format!("--memory-limit-mb {mib}: setting RLIMIT_DATA"))?;
+    }
+    if a.supervised {
+        // Best effort (Linux): if memory runs out, the kernel kills this
+        // worker before the server that supervises it.
+        if let Err(e) = std::fs::write("/proc/self/oom_score_adj", "500") {
+            tracing::debug!("oom_score_adj: {e}");
+        }
+    }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -209,10 +236,39 @@ pub fn run(a: WorkerArgs) -> Result<()> {
         "worker {} of {}: {} training slot(s){live}; Ctrl-C stops",
         c.worker_id, c.server, c.slots
     );
-    rt.block_on(switchpush_worker::run(c, async {
-        let _ = tokio::signal::ctrl_c().await;
+    let stdin_closed = a.supervised.then(stdin_closed);
+    rt.block_on(switchpush_worker::run(c, async move {
+        match stdin_closed {
+            Some(closed) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = closed => tracing::info!("the supervisor closed stdin: stopping"),
+                }
+            }
+            None => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
     }))?;
     Ok(())
+}
+
+/// Resolves when stdin reaches its end (or fails): a thread reads and drops
+/// whatever arrives until then.
+fn stdin_closed() -> tokio::sync::oneshot::Receiver<()> {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    std::thread::spawn(move || {
+        use std::io::Read;
+        let mut buf = [0u8; 256];
+        let mut stdin = std::io::stdin().lock();
+        while let Ok(n) = stdin.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+        }
+        let _ = tx.send(());
+    });
+    rx
 }
 
 #[cfg(test)]

@@ -261,6 +261,29 @@ pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Re
     Ok(())
 }
 
+/// Tells the server at `server` that the worker process `worker_id` has
+/// died and why (`WorkerService.ReleaseWorker`), so the tasks it held end
+/// their attempts now rather than when their leases lapse. For a worker's
+/// supervisor (`switchpush serve` runs its embedded worker as a child
+/// process); returns the tasks it held.
+pub async fn release_worker(
+    server: &str,
+    token: Option<&str>,
+    worker_id: &str,
+    reason: &str,
+) -> Result<Vec<String>, WorkerError> {
+    let channel = switchpush_sdk::lazy_channel(server)?;
+    let mut client = WorkerServiceClient::new(InterceptedService::new(channel, Bearer::new(token)?));
+    let r = client
+        .release_worker(switchpush_proto::v1::ReleaseWorkerRequest {
+            worker_id: worker_id.to_string(),
+            reason: reason.to_string(),
+        })
+        .await
+        .map_err(SdkError::from)?;
+    Ok(r.into_inner().task_ids)
+}
+
 async fn stopped(rx: &mut watch::Receiver<bool>) {
     while !*rx.borrow_and_update() {
         if rx.changed().await.is_err() {

@@ -141,6 +141,13 @@ impl WorkerService for Mock {
         Ok(Response::new(pb::Task::default()))
     }
 
+    async fn release_worker(
+        &self,
+        _: Request<pb::ReleaseWorkerRequest>,
+    ) -> Result<Response<pb::ReleaseWorkerResponse>, Status> {
+        Err(Status::unimplemented("not in this test"))
+    }
+
     /// The built-in T for training; no object L (the live task then fails
     /// at once, after it was leased and started).
     async fn get_object(&self, req: Request<pb::GetObjectRequest>) -> Result<Response<pb::ObjectVersion>, Status> {

@@ -16,7 +16,10 @@ pub struct HeartbeatInfo {
 }
 
 const TASK_COLUMNS: &str = "id, kind, state, spec_json, attempts, worker_id, error, cancel_requested, model_version, \
-                            result_json, created_ms, updated_ms";
+                            result_json, created_ms, updated_ms, last_failure";
+
+/// The most of a worker's failure reason kept (bytes).
+pub const MAX_FAILURE_BYTES: usize = 2000;
 
 fn task_from_row(row: &SqliteRow) -> Result<Task> {
     let spec_json: String = row.try_get("spec_json")?;
@@ -36,6 +39,7 @@ fn task_from_row(row: &SqliteRow) -> Result<Task> {
         result_json: row.try_get("result_json")?,
         created_unix_ms: row.try_get("created_ms")?,
         updated_unix_ms: row.try_get("updated_ms")?,
+        last_failure: row.try_get("last_failure")?,
     };
     task.set_spec(spec);
     Ok(task)
@@ -521,33 +525,100 @@ impl Store {
     /// (fails, for good, saying why) a task whose `max_attempts` leases all
     /// ended without a result — a task whose job kills its worker (or the
     /// server with an embedded worker) every time it runs is not retried
-    /// forever. Returns the affected task ids.
+    /// forever. Each task's `last_failure` says its lease lapsed. Returns the
+    /// affected task ids.
     pub async fn requeue_expired(&self, now: i64) -> Result<Vec<String>> {
         let (_g, mut tx) = self.begin().await?;
         let rows = sqlx::query(
-            "SELECT id, attempts, cancel_requested, worker_id FROM tasks WHERE lease_id IS NOT NULL \
-             AND state IN ('leased', 'running') AND lease_expires_ms < ?",
+            "SELECT id, attempts, cancel_requested, worker_id, lease_expires_ms FROM tasks \
+             WHERE lease_id IS NOT NULL AND state IN ('leased', 'running') AND lease_expires_ms < ?",
         )
         .bind(now)
         .fetch_all(&mut *tx)
         .await?;
+        let ids = self
+            .end_attempts(&mut tx, rows, now, |worker, expired| {
+                format!(
+                    "the lease lapsed {:.1} s ago with no heartbeat from worker {worker:?} \
+                     (it died, was stopped, or lost the server)",
+                    (now - expired) as f64 / 1e3
+                )
+            })
+            .await?;
+        tx.commit().await?;
+        for id in &ids {
+            self.notify(id);
+        }
+        Ok(ids)
+    }
+
+    /// A worker process died (its supervisor says so, with `reason`): every
+    /// task it holds ends its attempt now, as when the lease lapses
+    /// ([`Store::requeue_expired`]), with `reason` (at most
+    /// [`MAX_FAILURE_BYTES`]) as the task's `last_failure`. Returns the
+    /// tasks it held.
+    pub async fn release_worker(&self, worker: &str, reason: &str) -> Result<Vec<String>> {
+        if worker.is_empty() || worker.len() > 128 {
+            return Err(StoreError::Invalid {
+                field: "worker_id",
+                message: format!("must be 1 to 128 bytes, got {}", worker.len()),
+            });
+        }
+        let reason = if reason.trim().is_empty() {
+            "its supervisor reported that the worker process died (no reason given)".to_string()
+        } else {
+            reason.to_string()
+        };
+        let (_g, mut tx) = self.begin().await?;
+        let now = now_ms();
+        let rows = sqlx::query(
+            "SELECT id, attempts, cancel_requested, worker_id, lease_expires_ms FROM tasks \
+             WHERE lease_id IS NOT NULL AND state IN ('leased', 'running') AND worker_id = ?",
+        )
+        .bind(worker)
+        .fetch_all(&mut *tx)
+        .await?;
+        let ids = self
+            .end_attempts(&mut tx, rows, now, |worker, _| {
+                crate::error::truncate(format!("worker {worker:?} died: {reason}"), MAX_FAILURE_BYTES)
+            })
+            .await?;
+        tx.commit().await?;
+        for id in &ids {
+            self.notify(id);
+        }
+        Ok(ids)
+    }
+
+    /// Ends the leased attempt of each row (id, attempts, cancel_requested,
+    /// worker_id, lease_expires_ms): CANCELLED when a cancel was pending,
+    /// FAILED (quarantined, quoting why) when it was the last attempt, else
+    /// QUEUED again; `why(worker, lease_expires_ms)` is stored as the task's
+    /// `last_failure`.
+    async fn end_attempts(
+        &self,
+        tx: &mut Tx<'_>,
+        rows: Vec<SqliteRow>,
+        now: i64,
+        why: impl Fn(&str, i64) -> String,
+    ) -> Result<Vec<String>> {
         let mut ids = Vec::new();
         for row in rows {
             let id: String = row.try_get("id")?;
             let attempts: i64 = row.try_get("attempts")?;
             let cancel: i64 = row.try_get("cancel_requested")?;
-            let worker: Option<String> = row.try_get("worker_id")?;
+            let worker: String = row.try_get::<Option<String>, _>("worker_id")?.unwrap_or_default();
+            let expired: i64 = row.try_get::<Option<i64>, _>("lease_expires_ms")?.unwrap_or(now);
+            let failure = why(&worker, expired);
             let (state, error) = if cancel != 0 {
                 (TaskState::Cancelled, String::new())
             } else if attempts >= self.options.max_attempts as i64 {
                 (
                     TaskState::Failed,
                     format!(
-                        "quarantined after {attempts} attempts that ended without a result (max_attempts = {}): \
-                         each time the worker died, was stopped or lost its lease before completing the task \
-                         (the last attempt ran on worker {:?}); the task is not retried again",
+                        "quarantined after {attempts} attempts that ended without a result (max_attempts = {}); \
+                         the last: {failure}; the task is not retried again",
                         self.options.max_attempts,
-                        worker.unwrap_or_default()
                     ),
                 )
             } else {
@@ -555,23 +626,22 @@ impl Store {
             };
             if state == TaskState::Failed {
                 tracing::warn!(task = %id, attempts, "{error}");
+            } else {
+                tracing::warn!(task = %id, attempt = attempts, next = ?state, "attempt ended without a result: {failure}");
             }
             sqlx::query(
-                "UPDATE tasks SET state = ?, error = ?, lease_id = NULL, lease_expires_ms = NULL, updated_ms = ? \
-                 WHERE id = ?",
+                "UPDATE tasks SET state = ?, error = ?, last_failure = ?, lease_id = NULL, lease_expires_ms = NULL, \
+                 updated_ms = ? WHERE id = ?",
             )
             .bind(state.as_db())
             .bind(&error)
+            .bind(&failure)
             .bind(now)
             .bind(&id)
-            .execute(&mut *tx)
+            .execute(&mut **tx)
             .await?;
-            self.append_event(&mut tx, &id, now, &EventBody::State(state)).await?;
+            self.append_event(tx, &id, now, &EventBody::State(state)).await?;
             ids.push(id);
-        }
-        tx.commit().await?;
-        for id in &ids {
-            self.notify(id);
         }
         Ok(ids)
     }
