@@ -8,7 +8,10 @@
 //! Request bodies are parsed strictly ([`JsonBody`]): a body must be a JSON
 //! object, and an unknown field, a wrong type or a bad value is refused
 //! naming the field by its path (`train.epochs`, `pusher_raduis`). Query
-//! parameters given empty (`?page_size=`) are refused, naming them.
+//! parameters of `/api/v1/*` are checked against the OpenAPI document
+//! ([`query_guard`]): one the operation does not declare, or one given
+//! twice, is refused naming it; one given empty (`?page_size=`) is refused
+//! too. `/healthz` and the document take any query (probes' cache busters).
 //!
 //! `GET /api/v1/tasks/{id}/events` with `Accept: text/event-stream` is the
 //! REST form of WatchTask: server-sent events replaying the task's events
@@ -445,6 +448,98 @@ pub fn openapi_document() -> Result<serde_json::Value, serde_json::Error> {
     Ok(doc)
 }
 
+/// The query parameters each operation declares in [`ApiDoc`]: (HTTP
+/// method, path template as the router spells it: `/api/v1/tasks/{id}`,
+/// parameter names).
+fn declared_params() -> &'static [(String, String, Vec<String>)] {
+    static PARAMS: std::sync::LazyLock<Vec<(String, String, Vec<String>)>> = std::sync::LazyLock::new(|| {
+        use utoipa::openapi::path::ParameterIn;
+        let mut all = Vec::new();
+        for (path, item) in ApiDoc::openapi().paths.paths {
+            let ops = [
+                ("GET", item.get),
+                ("POST", item.post),
+                ("PUT", item.put),
+                ("DELETE", item.delete),
+                ("PATCH", item.patch),
+            ];
+            for (method, op) in ops {
+                if let Some(op) = op {
+                    let names = op
+                        .parameters
+                        .iter()
+                        .flatten()
+                        .filter(|p| p.parameter_in == ParameterIn::Query)
+                        .map(|p| p.name.clone())
+                        .collect();
+                    all.push((method.to_string(), path.clone(), names));
+                }
+            }
+        }
+        all
+    });
+    &PARAMS
+}
+
+/// Whether `path` is an instance of `template` (`{name}` matches one
+/// segment).
+fn path_matches(template: &str, path: &str) -> bool {
+    let (mut t, mut p) = (template.split('/'), path.split('/'));
+    loop {
+        match (t.next(), p.next()) {
+            (None, None) => return true,
+            (Some(ts), Some(ps)) if ts == ps || (ts.starts_with('{') && ts.ends_with('}') && !ps.is_empty()) => {}
+            _ => return false,
+        }
+    }
+}
+
+/// Refuses a request whose query has a parameter its operation does not
+/// declare in the OpenAPI document (`?pagesize=10`, `?colour=red`), or one
+/// given twice, naming it: the document and the server take exactly the
+/// same parameters, so a misspelt one is never silently ignored. (A route
+/// layer: only requests that matched a route reach it.)
+async fn query_guard(req: Request, next: axum::middleware::Next) -> Response {
+    // HEAD is served by the GET route, with its parameters.
+    let method = if req.method() == axum::http::Method::HEAD {
+        "GET"
+    } else {
+        req.method().as_str()
+    };
+    if let Some(query) = req.uri().query()
+        && let Some((_, template, declared)) = declared_params()
+            .iter()
+            .find(|(m, t, _)| m == method && path_matches(t, req.uri().path()))
+        && let Err(e) = check_query(query, declared, method, template)
+    {
+        return e.into_response();
+    }
+    next.run(req).await
+}
+
+fn check_query(query: &str, declared: &[String], method: &str, path: &str) -> Result<(), ApiError> {
+    let takes = if declared.is_empty() {
+        "takes no query parameters".to_string()
+    } else {
+        format!("takes {}", declared.join(", "))
+    };
+    let mut seen: Vec<String> = Vec::new();
+    for (name, _) in form_urlencoded::parse(query.as_bytes()) {
+        if !declared.iter().any(|d| *d == name) {
+            let shown = crate::error::truncate(name.to_string(), 64);
+            return Err(ApiError::invalid(
+                shown,
+                format!("unknown query parameter: {method} {path} {takes}"),
+            ));
+        }
+        if seen.iter().any(|s| *s == name) {
+            return Err(ApiError::invalid(name.to_string(), "given twice; give it once"));
+        }
+        seen.push(name.into_owned());
+    }
+    Ok(())
+}
+
 async fn not_found() -> ApiError {
     ApiError::not_found("path", "no such route")
 }
@@ -499,6 +594,9 @@ pub fn router(api: Api, auth: Auth, shutdown: watch::Receiver<bool>) -> Router {
         .route("/api/v1/models/{id}/weights", get(model_weights))
         .route("/api/v1/models/{id}/alias", post(set_alias))
         .route("/api/v1/plan", post(plan))
+        // Inner to the token check: a request without a token is 401
+        // whatever its query.
+        .route_layer(axum::middleware::from_fn(query_guard))
         .route_layer(axum::middleware::from_fn_with_state(auth, rest_guard));
     Router::new()
         .route("/healthz", get(healthz))

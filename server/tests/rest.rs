@@ -584,6 +584,57 @@ async fn rest_bodies_are_strict_and_errors_name_the_field() {
         let (status, e) = json(s.http, "GET", &path, T, None).await;
         assert_eq!((status, error_of(&e).1), (400, field), "{path}: {e}");
     }
+    // A parameter the operation does not declare in the OpenAPI document,
+    // or one given twice, is refused naming it (never silently ignored).
+    for (method, path, field, says) in [
+        (
+            "GET",
+            "/api/v1/tasks?pagesize=1".to_string(),
+            "pagesize",
+            "takes state, kind, page_size, page_token",
+        ),
+        (
+            "GET",
+            "/api/v1/objects?colour=red".to_string(),
+            "colour",
+            "takes no query parameters",
+        ),
+        (
+            "GET",
+            format!("/api/v1/tasks/{id}?verbose=1"),
+            "verbose",
+            "takes no query parameters",
+        ),
+        (
+            "POST",
+            format!("/api/v1/tasks/{id}/cancel?force=1"),
+            "force",
+            "takes no query parameters",
+        ),
+        (
+            "GET",
+            "/api/v1/tasks?page_size=1&page_size=2".to_string(),
+            "page_size",
+            "given twice",
+        ),
+    ] {
+        let (status, e) = json(s.http, method, &path, T, None).await;
+        assert_eq!((status, error_of(&e).1), (400, field), "{path}: {e}");
+        assert!(e["error"]["message"].as_str().unwrap().contains(says), "{path}: {e}");
+    }
+    // Probes and the document itself take any query (cache busters).
+    let (status, _) = json(s.http, "GET", "/healthz?t=1", None, None).await;
+    assert_eq!(status, 200);
+    // Every parameter the document declares is taken.
+    let (status, _) = json(
+        s.http,
+        "GET",
+        "/api/v1/tasks?state=queued&kind=evaluate&page_size=5",
+        T,
+        None,
+    )
+    .await;
+    assert_eq!(status, 200);
     s.stop().await;
 }
 
