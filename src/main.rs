@@ -29,6 +29,8 @@ enum Command {
     Serve(cmd::serve::ServeArgs),
     /// Load-test the service on loopback: concurrent Plan calls, then a burst of tasks.
     Loadtest(cmd::loadtest::LoadtestArgs),
+    /// Soak the service on loopback: submissions, cancels, worker kills and Plan load, then an audit.
+    Soak(cmd::soak::SoakArgs),
     /// Lease tasks from a server and run them.
     Worker(cmd::worker::WorkerArgs),
     /// Submit, list, watch and cancel tasks on a server.
@@ -71,6 +73,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(a) => cmd::train::run(a),
         Command::Serve(a) => cmd::serve::run(a),
         Command::Loadtest(a) => cmd::loadtest::run(a),
+        Command::Soak(a) => cmd::soak::run(a),
         Command::Worker(a) => cmd::worker::run(a),
         Command::Tasks(a) => cmd::client::tasks(a),
         Command::Models(a) => cmd::client::models(a),

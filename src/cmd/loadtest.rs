@@ -208,7 +208,8 @@ async fn connect(url: &str, token: &Option<String>) -> Result<Client> {
         .with_context(|| format!("connecting to {url}"))
 }
 
-async fn all_task_ids(client: &Client) -> Result<Vec<String>> {
+/// Every task id the server lists, page by page.
+pub async fn all_task_ids(client: &Client) -> Result<Vec<String>> {
     let mut ids = Vec::new();
     let mut token = String::new();
     loop {

@@ -13,5 +13,6 @@ pub mod loadtest;
 pub mod objects;
 pub mod serve;
 pub mod sim;
+pub mod soak;
 pub mod train;
 pub mod worker;

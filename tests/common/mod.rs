@@ -1,4 +1,7 @@
-//! Helpers shared by the tests that run the `switchpush` binary.
+//! Helpers shared by the tests that run the `switchpush` binary (each
+//! test binary uses some of them).
+
+#![allow(dead_code)]
 
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
