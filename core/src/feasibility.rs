@@ -8,12 +8,14 @@
 //! 1. its **approach** — the pusher centre `r + clearance` outside the point
 //!    along the outward normal, on the measured pose, where the pusher is
 //!    lowered (or arrives, in the plane) before it closes in — is inside the
-//!    workspace (which bounds the pusher centre, docs/cell-protocol.md) and
+//!    workspace (which bounds the pusher centre, docs/cell-protocol.md) by
+//!    [`WORKSPACE_MARGIN`] and
 //!    clear of the whole footprint (a point near a concave corner may not
 //!    be);
 //! 2. a planar pusher has a collision-free **path** to it around the object
-//!    whose every waypoint is inside the workspace (a lifting pusher moves
-//!    in a straight line between two points of the convex workspace);
+//!    whose every waypoint is inside the workspace by [`WORKSPACE_MARGIN`]
+//!    (a lifting pusher moves in a straight line between two points of the
+//!    convex workspace);
 //! 3. it does not **repeat a stalled round**: a round from this point that
 //!    did not move the object (the pusher pushed less than
 //!    [`NO_MOVE_POSITION`], or the object moved less than it and
@@ -26,6 +28,14 @@
 //! The learned policy's argmax, its ε-greedy exploration and its training
 //! use the same mask. An episode is aborted only when no point is feasible,
 //! with every point's reason.
+//!
+//! The margin is there because a plant plans the relocation again on a
+//! fresher pose than the decision's (live: the mean of the samples since
+//! the pusher stopped): noise and settling move a path that grazed the
+//! edge out of the workspace. Should the plant still find the point out of
+//! reach ([`crate::plant::PlantError::Unreachable`]), nothing moves, the
+//! round is `unreachable` and unplayed, and the point is masked from that
+//! state like a stalled round, so the next decision picks another.
 
 use crate::geometry::{Pose, wrap_angle};
 use crate::object::Object;
@@ -47,6 +57,18 @@ pub const SAME_STATE_ANGLE: f64 = 0.035;
 /// The approach position must keep the pusher this far (m) from every
 /// part of the footprint (two mocap noise σ of 0.5 mm).
 pub const MIN_APPROACH_GAP: f64 = 0.001;
+
+/// How far inside the workspace (m) a point's approach and planar path
+/// must be when judged: more than the pose a plant plans on can differ from
+/// the decision's (mocap noise 0.5 mm, an object settling by a millimetre
+/// or two after a push).
+pub const WORKSPACE_MARGIN: f64 = 0.003;
+
+/// Whether `p` is inside `w` by [`WORKSPACE_MARGIN`].
+fn well_inside(w: &Workspace, p: Point2<f64>) -> bool {
+    let m = WORKSPACE_MARGIN;
+    p.x >= w.min[0] + m && p.x <= w.max[0] - m && p.y >= w.min[1] + m && p.y <= w.max[1] - m
+}
 
 /// Why a point cannot be chosen now.
 #[derive(Debug, Clone, PartialEq)]
@@ -218,7 +240,7 @@ fn judge_point(input: &FeasibilityInput<'_>, id: u32) -> Option<Infeasible> {
     let polygon = input.object.polygon();
     let approach_body = pp.position - pp.normal * (r + input.clearance);
     let approach = input.pose.to_world(approach_body);
-    if !input.workspace.contains(approach.x, approach.y) {
+    if !well_inside(&input.workspace, approach) {
         return Some(Infeasible::ApproachOutside {
             x: approach.x,
             y: approach.y,
@@ -237,7 +259,7 @@ fn judge_point(input: &FeasibilityInput<'_>, id: u32) -> Option<Infeasible> {
             .waypoints
             .iter()
             .map(|w| input.pose.to_world(*w))
-            .find(|w| !input.workspace.contains(w.x, w.y))
+            .find(|w| !well_inside(&input.workspace, *w))
         {
             return Some(Infeasible::PathOutside { x: w.x, y: w.y });
         }

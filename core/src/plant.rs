@@ -25,6 +25,13 @@ pub enum PlantError {
     /// episode, which ends as aborted.
     #[error("aborted: {0}")]
     Aborted(String),
+    /// The pusher cannot be brought to the point from where things are now
+    /// (live: the relocation planned on the settled pose leaves the
+    /// workspace, or no collision-free path exists). Nothing moved; the
+    /// round is unplayed (`unreachable`) and the point masked from this
+    /// state, and the episode goes on with another point.
+    #[error("unreachable: {0}")]
+    Unreachable(String),
 }
 
 /// Where a round's pusher must go: the disk centre touching the chosen push

@@ -380,7 +380,7 @@ impl Executor {
     fn open<P: Plant>(&self, mut plant: P, goal: Pose, record: bool) -> Result<EpisodeRun<P>, ExecError> {
         let (measured, abort_reason) = match plant.measure() {
             Ok(m) => (m, None),
-            Err(PlantError::Aborted(reason)) => (plant.truth(), Some(reason)),
+            Err(PlantError::Aborted(reason) | PlantError::Unreachable(reason)) => (plant.truth(), Some(reason)),
             Err(PlantError::Sim(e)) => return Err(e.into()),
         };
         let run = EpisodeRun {
@@ -659,9 +659,17 @@ impl Executor {
             clearance: self.config.approach_clearance,
         };
         let start = measured;
-        if let Err(e) = run.plant.relocate(&approach) {
-            run.abort(aborted(e)?);
-            return Ok(Round::unplayed(id, RoundEnd::Aborted, measured, relocation_path));
+        match run.plant.relocate(&approach) {
+            Ok(()) => {}
+            // Out of reach from here after all: nothing moved; the round is
+            // unplayed and the stall memory masks the point from this state.
+            Err(PlantError::Unreachable(_)) => {
+                return Ok(Round::unplayed(id, RoundEnd::Unreachable, measured, relocation_path));
+            }
+            Err(e) => {
+                run.abort(aborted(e)?);
+                return Ok(Round::unplayed(id, RoundEnd::Aborted, measured, relocation_path));
+            }
         }
         run.pusher_travel += relocation_distance;
         run.sim_time += relocation_distance / self.config.pusher_speed;
@@ -891,7 +899,7 @@ impl Executor {
 /// The reason of an abort, or the simulator error to propagate.
 fn aborted(e: PlantError) -> Result<String, ExecError> {
     match e {
-        PlantError::Aborted(reason) => Ok(reason),
+        PlantError::Aborted(reason) | PlantError::Unreachable(reason) => Ok(reason),
         PlantError::Sim(e) => Err(e.into()),
     }
 }

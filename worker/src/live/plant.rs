@@ -21,6 +21,7 @@
 use super::link::{CellLink, Interrupt};
 use nalgebra::{Point2, Vector2};
 use std::time::{Duration, Instant};
+use switchpush_cell::Bounds;
 use switchpush_cell::msg::{CommandMode, PusherHeight};
 use switchpush_core::geometry::{Pose, wrap_angle};
 use switchpush_core::object::Object;
@@ -137,6 +138,19 @@ impl<'a> LivePlant<'a> {
         let touch = pose.to_world(approach.target_body);
         let speed = self.link.description.max_speed;
         let lift = matches!(approach.mode, RelocationMode::Lift { .. }) && self.link.description.can_lift;
+        let workspace = self.link.description.workspace.unwrap_or_default();
+        // Out of reach on this pose (fresher than the decision's): say so
+        // before anything moves, so the executor picks another point.
+        let out_of_reach = |what: &str, p: Point2<f64>| {
+            tracing::info!(cell = %self.link.keys.cell_id, x = p.x, y = p.y, "{what} is outside the workspace on the settled pose: the point is out of reach from here");
+            PlantError::Unreachable(format!(
+                "the {what} ({:.4}, {:.4}), planned on the settled pose, is outside the workspace x [{}, {}], y [{}, {}]",
+                p.x, p.y, workspace.x_min, workspace.x_max, workspace.y_min, workspace.y_max
+            ))
+        };
+        if !workspace.contains(standoff.x, standoff.y, 0.0) {
+            return Err(out_of_reach("approach", standoff));
+        }
         if lift {
             if !self.motion(CommandMode::Lift, 0.0, 0.0, 0.0)?
                 || !self.motion(CommandMode::MoveTo, standoff.x, standoff.y, speed)?
@@ -146,20 +160,31 @@ impl<'a> LivePlant<'a> {
             }
         } else {
             // In the plane, around the footprint, from wherever the pusher is.
+            let r = self.pusher_radius();
+            let from = pose.to_body(self.pusher());
+            let Some(path) = relocation::plan(self.object.polygon(), r, from, standoff_body, RelocationMode::Planar)
+            else {
+                return Err(PlantError::Unreachable(
+                    "no collision-free planar path to the push point from where the pusher is".into(),
+                ));
+            };
+            if let Some(w) = path
+                .waypoints
+                .iter()
+                .skip(1)
+                .map(|w| pose.to_world(*w))
+                .find(|w| !workspace.contains(w.x, w.y, 0.0))
+            {
+                return Err(out_of_reach("planar path's waypoint", w));
+            }
+            // Planned and checked first: then nothing moves for a point out
+            // of reach.
             if self.link.height() != PusherHeight::Lowered
                 && self.link.description.can_lift
                 && !self.motion(CommandMode::Lower, 0.0, 0.0, 0.0)?
             {
                 return Ok(false);
             }
-            let r = self.pusher_radius();
-            let from = pose.to_body(self.pusher());
-            let Some(path) = relocation::plan(self.object.polygon(), r, from, standoff_body, RelocationMode::Planar)
-            else {
-                return Err(self
-                    .link
-                    .abort("no collision-free planar path to the push point".into()));
-            };
             tracing::debug!(
                 cell = %self.link.keys.cell_id,
                 pose = ?pose.as_array(),
