@@ -22,6 +22,11 @@
 //!   (the cell is claimed), its MOVE_TO is refused without disturbing A, and
 //!   its HALT halts the cell within 200 ms, which ends A's episode with the
 //!   reason naming B.
+//! - `only_known_users_reach_a_cell_with_user_password_authentication`:
+//!   zenoh's usrpwd authentication over plain TCP (a cell's dictionary of
+//!   controllers, docs/cell-protocol.md "User-password"): a peer without
+//!   credentials and one with a wrong password never get a session; the
+//!   controller with its password hears the cell and claims it.
 //! - `cell_check_passes_over_mutual_tls`: `switchpush cell-sim` and
 //!   `switchpush cell-check` with `--zenoh-tls-*`: every check passes,
 //!   including the claim checks, and the cell halts within 200 ms of a
@@ -532,6 +537,117 @@ fn a_second_controller_cannot_take_a_claimed_cell_but_its_halt_halts() {
         "A's claim is released when its link is dropped"
     );
     cell.stop().unwrap();
+}
+
+/// A zenoh JSON5 file in `dir` with user-password credentials and, when
+/// given, a dictionary of the users it accepts.
+fn usrpwd_config(dir: &Path, name: &str, user: &str, password: &str, accepts: &[(&str, &str)]) -> PathBuf {
+    let mut auth = format!("user: {user:?}, password: {password:?}");
+    if !accepts.is_empty() {
+        let dict = dir.join(format!("{name}-users.txt"));
+        let lines: Vec<String> = accepts.iter().map(|(u, p)| format!("{u}:{p}")).collect();
+        std::fs::write(&dict, lines.join("\n") + "\n").unwrap();
+        auth.push_str(&format!(", dictionary_file: {:?}", dict.to_str().unwrap()));
+    }
+    let path = dir.join(format!("{name}.json5"));
+    std::fs::write(
+        &path,
+        format!("{{ transport: {{ auth: {{ usrpwd: {{ {auth} }} }} }} }}"),
+    )
+    .unwrap();
+    path
+}
+
+#[test]
+fn only_known_users_reach_a_cell_with_user_password_authentication() {
+    let dir = std::env::temp_dir().join(format!("switchpush-usrpwd-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let ep = free_loopback_endpoint().unwrap();
+    let cell_file = usrpwd_config(&dir, "cell", "cell-u1", "cell-secret", &[("worker-1", "w1-secret")]);
+    let cell = SimCell::start_with(
+        cell_config("u1"),
+        &ZenohOptions {
+            listen: vec![ep.clone()],
+            config_file: Some(cell_file),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let peer = |file: Option<PathBuf>| ZenohOptions {
+        connect: vec![ep.clone()],
+        config_file: file,
+        ..Default::default()
+    };
+    let attackers = [
+        ("no credentials", peer(None)),
+        (
+            "a wrong password",
+            peer(Some(usrpwd_config(
+                &dir,
+                "wrong",
+                "worker-1",
+                "guess",
+                &[("cell-u1", "cell-secret")],
+            ))),
+        ),
+        (
+            "an unknown user",
+            peer(Some(usrpwd_config(
+                &dir,
+                "unknown",
+                "worker-9",
+                "w1-secret",
+                &[("cell-u1", "cell-secret")],
+            ))),
+        ),
+    ];
+    for (what, options) in attackers {
+        let session = within(Duration::from_secs(20), move || options.open_blocking().unwrap());
+        let (_sub, hb) = heartbeats(&session, "u1");
+        try_to_command(&session, "u1", "intruder");
+        let peers = session.info().peers_zid().wait().count();
+        assert_eq!(peers, 0, "{what}: connected to {peers} peer(s)");
+        assert!(hb.try_recv().is_err(), "{what}: heard the cell");
+        assert_eq!(
+            handled(&cell),
+            0,
+            "{what}: the cell saw its messages: {:?}",
+            cell.snapshot()
+        );
+        within(Duration::from_secs(10), move || session.close().wait().unwrap());
+    }
+    // The controller with its password hears the cell and claims it.
+    let good = peer(Some(usrpwd_config(
+        &dir,
+        "worker-1",
+        "worker-1",
+        "w1-secret",
+        &[("cell-u1", "cell-secret")],
+    )));
+    let session = within(Duration::from_secs(20), move || good.open_blocking().unwrap());
+    let (_sub, hb) = heartbeats(&session, "u1");
+    hb.recv_timeout(Duration::from_secs(10))
+        .expect("the controller hears the cell");
+    let claim = CellClaim {
+        controller: "worker-1#1.1".into(),
+        release: false,
+        stamp: 0.0,
+    };
+    let k = CellKeys::new("u1").unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while cell.snapshot().claims_granted == 0 {
+        assert!(
+            Instant::now() < deadline,
+            "the claim never reached the cell: {:?}",
+            cell.snapshot()
+        );
+        session.put(&k.claim, encode(&claim)).wait().unwrap();
+        thread::sleep(Duration::from_millis(50));
+    }
+    within(Duration::from_secs(10), move || session.close().wait().unwrap());
+    drop(cell);
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
