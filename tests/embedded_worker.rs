@@ -10,6 +10,9 @@
 //! its zenoh peer listens on an ephemeral loopback port (no cell, no
 //! multicast). Every wait has a deadline.
 
+mod common;
+
+use common::step;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -17,13 +20,6 @@ use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 use switchpush_sdk::Client;
 use switchpush_sdk::proto as pb;
-
-async fn step<T>(what: &str, secs: u64, f: impl Future<Output = T>) -> T {
-    match tokio::time::timeout(Duration::from_secs(secs), f).await {
-        Ok(v) => v,
-        Err(_) => panic!("{what}: timed out after {secs} s"),
-    }
-}
 
 /// `switchpush serve` with its embedded worker, killed on drop.
 struct Serve {

@@ -7,6 +7,9 @@
 //! loopback ports; a fake worker (the WorkerService API) does the tasks'
 //! work so the test controls exactly what is stored before the kill.
 
+mod common;
+
+use common::step;
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -17,13 +20,6 @@ use switchpush_core::learn::{TrainConfig, Trainer};
 use switchpush_sdk::proto::{self as pb, task_event::Event, worker_service_client::WorkerServiceClient};
 use switchpush_sdk::{AuthChannel, Bearer, Client};
 use tokio_stream::StreamExt;
-
-async fn step<T>(what: &str, secs: u64, f: impl Future<Output = T>) -> T {
-    match tokio::time::timeout(Duration::from_secs(secs), f).await {
-        Ok(v) => v,
-        Err(_) => panic!("{what}: timed out after {secs} s"),
-    }
-}
 
 /// A `switchpush serve --no-worker` child on ephemeral loopback ports,
 /// killed with SIGKILL on drop.

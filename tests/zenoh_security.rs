@@ -203,6 +203,24 @@ fn handled(cell: &SimCellHandle) -> u64 {
         + s.payloads_dropped
 }
 
+/// `session` (`what` kind of peer) never got a session with `cell`: no
+/// peer, no heartbeat heard, none of its commands or claims handled. Closes
+/// it.
+fn assert_shut_out(session: zenoh::Session, cell: &SimCellHandle, id: &str, what: &str) {
+    let (_sub, hb) = heartbeats(&session, id);
+    try_to_command(&session, id, "intruder");
+    let peers = session.info().peers_zid().wait().count();
+    assert_eq!(peers, 0, "{what}: connected to {peers} peer(s)");
+    assert!(hb.try_recv().is_err(), "{what}: heard the cell");
+    assert_eq!(
+        handled(cell),
+        0,
+        "{what}: the cell saw its messages: {:?}",
+        cell.snapshot()
+    );
+    within(Duration::from_secs(10), move || session.close().wait().unwrap());
+}
+
 /// A cell listening on `ep` over mutual TLS with the access control of
 /// docs/zenoh/cell-peer.json5 (controllers worker-1 and worker-2, observer
 /// dashboard).
@@ -265,18 +283,7 @@ fn untrusted_peers_cannot_connect_to_a_tls_cell() {
     ];
     for (what, config) in attackers {
         let session = within(Duration::from_secs(20), move || zenoh::open(config).wait().unwrap());
-        let (_sub, hb) = heartbeats(&session, "t1");
-        try_to_command(&session, "t1", "intruder");
-        let peers = session.info().peers_zid().wait().count();
-        assert_eq!(peers, 0, "{what}: connected to {peers} peer(s)");
-        assert!(hb.try_recv().is_err(), "{what}: heard the cell");
-        assert_eq!(
-            handled(&cell),
-            0,
-            "{what}: the cell saw its messages: {:?}",
-            cell.snapshot()
-        );
-        within(Duration::from_secs(10), move || session.close().wait().unwrap());
+        assert_shut_out(session, &cell, "t1", what);
     }
     assert_eq!(cell.snapshot().commands_accepted, 0);
     // An observer with the lab's certificate hears the cell, but the cell
@@ -604,18 +611,7 @@ fn only_known_users_reach_a_cell_with_user_password_authentication() {
     ];
     for (what, options) in attackers {
         let session = within(Duration::from_secs(20), move || options.open_blocking().unwrap());
-        let (_sub, hb) = heartbeats(&session, "u1");
-        try_to_command(&session, "u1", "intruder");
-        let peers = session.info().peers_zid().wait().count();
-        assert_eq!(peers, 0, "{what}: connected to {peers} peer(s)");
-        assert!(hb.try_recv().is_err(), "{what}: heard the cell");
-        assert_eq!(
-            handled(&cell),
-            0,
-            "{what}: the cell saw its messages: {:?}",
-            cell.snapshot()
-        );
-        within(Duration::from_secs(10), move || session.close().wait().unwrap());
+        assert_shut_out(session, &cell, "u1", what);
     }
     // The controller with its password hears the cell and claims it.
     let good = peer(Some(usrpwd_config(

@@ -157,20 +157,20 @@ fn plain(line: &str) -> String {
 
 impl Supervisor {
     /// Starts the first child and supervises it on a thread of its own;
-    /// `rt` runs the ReleaseWorker calls.
-    pub fn start(spec: ChildSpec, rt: tokio::runtime::Handle) -> Supervisor {
+    /// `rt` runs the ReleaseWorker calls. Fails only if the thread cannot
+    /// be made.
+    pub fn start(spec: ChildSpec, rt: tokio::runtime::Handle) -> std::io::Result<Supervisor> {
         let (stop, stop_rx) = std::sync::mpsc::channel();
         let state = Arc::new(Mutex::new(Shared::default()));
         let shared = state.clone();
         let thread = std::thread::Builder::new()
             .name("embedded-worker-supervisor".into())
-            .spawn(move || supervise(spec, rt, shared, stop_rx))
-            .expect("spawning a thread");
-        Supervisor {
+            .spawn(move || supervise(spec, rt, shared, stop_rx))?;
+        Ok(Supervisor {
             stop,
             thread: Some(thread),
             state,
-        }
+        })
     }
 
     /// Stops the child (stdin closed; killed after 10 s) and the
@@ -289,7 +289,10 @@ fn spawn(spec: &ChildSpec, worker_id: &str) -> std::io::Result<Spawned> {
         .process_group(0)
         .spawn()?;
     let tail = Arc::new(Mutex::new(VecDeque::with_capacity(TAIL_LINES)));
-    let stderr = child.stderr.take().expect("piped stderr");
+    let stderr = child
+        .stderr
+        .take()
+        .ok_or_else(|| std::io::Error::other("the child's stderr is not piped"))?;
     let keep = tail.clone();
     let reader = std::thread::Builder::new()
         .name("embedded-worker-stderr".into())

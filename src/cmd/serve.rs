@@ -479,6 +479,9 @@ async fn serve(s: ServeSettings) -> Result<()> {
         );
         super::embedded::Supervisor::start(w, tokio::runtime::Handle::current())
     });
+    let worker = worker
+        .transpose()
+        .context("starting the embedded worker's supervisor")?;
     println!("press Ctrl-C to stop");
     tokio::select! {
         r = tokio::signal::ctrl_c() => { r.context("waiting for Ctrl-C")?; }

@@ -16,6 +16,14 @@ impl Drop for Killed {
     }
 }
 
+/// Awaits `f`, failing the test if it takes longer than `secs`.
+pub async fn step<T>(what: &str, secs: u64, f: impl Future<Output = T>) -> T {
+    match tokio::time::timeout(Duration::from_secs(secs), f).await {
+        Ok(v) => v,
+        Err(_) => panic!("{what}: timed out after {secs} s"),
+    }
+}
+
 /// Runs the CLI with `args`, killing it after `limit`.
 pub fn run(args: &[&str], limit: Duration) -> Output {
     let mut child = Command::new(env!("CARGO_BIN_EXE_switchpush"))
