@@ -317,6 +317,22 @@ fn micro(v: f64) -> f64 {
     (v * 1e6).round() / 1e6
 }
 
+/// The metrics of an episode beyond `EvalEpisode`'s that its stored
+/// record shows (the dashboard's episode page): the goal, final pose and
+/// error, pusher travel, control steps and MPC solve times.
+pub fn episode_metrics(v: &mut serde_json::Value, e: &switchpush_core::executor::Episode) {
+    let Some(map) = v.as_object_mut() else {
+        return;
+    };
+    map.insert("goal".into(), json!(e.goal));
+    map.insert("final_pose".into(), json!(e.final_pose));
+    map.insert("final_error".into(), json!(e.final_error));
+    map.insert("settled".into(), json!(e.settled));
+    map.insert("pusher_travel".into(), json!(e.pusher_travel));
+    map.insert("control_steps".into(), json!(e.control_steps));
+    map.insert("mpc_solve_us".into(), json!(e.mpc_solve_us));
+}
+
 /// An episode's trajectory as `episode_json`'s `trajectory`.
 pub fn trajectory_json(points: &[switchpush_core::executor::TrajectoryPoint]) -> serde_json::Value {
     points
@@ -410,6 +426,7 @@ fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Optio
         v["rounds"] = serde_json::to_value(&e.rounds).unwrap_or(json!([]));
         v["trajectory"] = trajectory_json(&e.trajectory);
         v["tolerance"] = tolerance_json(exec.config());
+        episode_metrics(&mut v, &e);
         reasons::annotate(&mut v, &e);
         job.send(Msg::Episode {
             // Its index: a re-leased evaluation's episodes replace the

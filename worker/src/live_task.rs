@@ -4,7 +4,8 @@
 //! training never takes ([`crate::lease`]).
 
 use crate::jobs::{
-    episode_result, fetch_model_version, fetch_object, model_policy, tolerance_json, trajectory_json, with_tolerances,
+    episode_metrics, episode_result, fetch_model_version, fetch_object, model_policy, tolerance_json, trajectory_json,
+    with_tolerances,
 };
 use crate::supervise::{Finish, JobFn, Msg, Outcome, supervise};
 use crate::threads::JobPriority;
@@ -95,8 +96,7 @@ async fn prepare_live(ctx: &Arc<Ctx>, task: &pb::Task, spec: &pb::LiveEpisodeSpe
         let abort_reason = reasons::abort_reason(e);
         let ep = EvalEpisode::of(start, 0, e);
         let mut v = serde_json::to_value(&ep).map_err(|e| e.to_string())?;
-        v["final_pose"] = json!(e.final_pose);
-        v["goal"] = json!(e.goal);
+        episode_metrics(&mut v, e);
         v["tolerance"] = tolerance_json(&exec);
         v["rounds"] = serde_json::to_value(&e.rounds).unwrap_or(json!([]));
         v["trajectory"] = trajectory_json(&e.trajectory);

@@ -93,12 +93,43 @@ pub struct Round {
     /// (`ExecConfig::adapt`, once trusted); absent: the nominal model.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub model: Option<ModelParams>,
-    /// The round's MCR (SP-MPC only), for drawing: centre and `S`.
-    #[serde(skip)]
+    /// The round's MCR (SP-MPC only), for drawing; recorded as
+    /// `{"center": [x, y], "axis": [ux, uy], "a": m, "b": m}` (a circle has
+    /// `a` = `b` = its radius).
+    #[serde(serialize_with = "mcr_record", skip_serializing_if = "Option::is_none")]
     pub mcr: Option<Mcr>,
     /// The pusher's relocation path in {W} (for drawing).
-    #[serde(skip)]
+    #[serde(skip_serializing_if = "Vec::is_empty")]
     pub relocation_path: Vec<[f64; 2]>,
+}
+
+/// An MCR as a round records it: centre, unit major axis and semi-axes.
+fn mcr_record<S: serde::Serializer>(mcr: &Option<Mcr>, s: S) -> Result<S::Ok, S::Error> {
+    use crate::mcr::McrShape;
+    #[derive(Serialize)]
+    struct Record {
+        center: [f64; 2],
+        axis: [f64; 2],
+        a: f64,
+        b: f64,
+    }
+    match mcr.as_ref().map(|m| m.shape) {
+        Some(McrShape::Ellipse { center, axis, a, b }) => Record {
+            center: [center.x, center.y],
+            axis: [axis.x, axis.y],
+            a,
+            b,
+        }
+        .serialize(s),
+        Some(McrShape::Circle { center, radius }) => Record {
+            center: [center.x, center.y],
+            axis: [1.0, 0.0],
+            a: radius,
+            b: radius,
+        }
+        .serialize(s),
+        None => s.serialize_none(),
+    }
 }
 
 impl Round {
