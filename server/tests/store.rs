@@ -835,3 +835,43 @@ async fn a_task_stores_at_most_one_model_version() {
     .await;
     assert!(raw.is_err(), "a second model version of a task must be refused");
 }
+
+/// An epoch without a gradient update has no loss (NaN): its event is
+/// stored, read back with the NaN, and shown as `null` in JSON. (serde_json
+/// writes NaN as null and used to refuse to read it back: the task's events,
+/// its watch and its dashboard page all failed with DATA_LOSS.)
+#[tokio::test]
+async fn an_epoch_without_a_loss_is_stored_and_read_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = open(&dir).await;
+    let (task, _) = step("submit", store.submit(&train_spec("T", 1, 1), None))
+        .await
+        .unwrap();
+    let lease = step("lease", store.lease("w1", &[], 30)).await.unwrap().unwrap();
+    let epoch = EpochMetrics {
+        epoch: 1,
+        success_rate: 0.5,
+        epsilon: 0.5,
+        loss: f64::NAN,
+        wall_time_s: 0.1,
+    };
+    step(
+        "progress",
+        store.report_progress(&lease.lease_id, &[EventBody::Epoch(epoch)]),
+    )
+    .await
+    .unwrap();
+    let events = step("events", store.events_after(&task.id, 0, 100)).await.unwrap();
+    let read = events
+        .iter()
+        .find_map(|e| match &e.event {
+            EventBody::Epoch(m) => Some(*m),
+            _ => None,
+        })
+        .expect("the epoch event");
+    assert!(read.loss.is_nan(), "{read:?}");
+    assert_eq!((read.epoch, read.success_rate), (1, 0.5));
+    let json = serde_json::to_value(read).unwrap();
+    assert_eq!(json["loss"], serde_json::Value::Null);
+    store.close().await;
+}
