@@ -34,6 +34,7 @@ pub struct Api {
     default_lease_seconds: u32,
     objects: ObjectCache,
     policies: Arc<Mutex<HashMap<String, Arc<QPolicy>>>>,
+    cells: crate::cells::Cells,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -58,11 +59,17 @@ impl Api {
             default_lease_seconds,
             objects: Default::default(),
             policies: Default::default(),
+            cells: Default::default(),
         }
     }
 
     pub fn store(&self) -> &Store {
         &self.store
+    }
+
+    /// The lab cells the workers report.
+    pub fn cells(&self) -> &crate::cells::Cells {
+        &self.cells
     }
 
     // ----- objects -----
@@ -113,25 +120,33 @@ impl Api {
         }
     }
 
-    pub async fn register_object(&self, req: &RegisterObject) -> Result<ObjectVersion, ApiError> {
-        if switchpush_core::object::builtin_names()
-            .iter()
-            .any(|b| b.eq_ignore_ascii_case(&req.name))
-        {
+    /// The object a registration would build, checked as
+    /// [`Api::register_object`] checks it, without storing anything: the
+    /// dashboard's preview. Its version is 0.
+    pub fn preview_object(&self, req: &RegisterObject) -> Result<ObjectVersion, ApiError> {
+        if !crate::store::valid_name(&req.name) {
             return Err(ApiError::invalid(
                 "name",
-                format!("{} is a built-in object and cannot be re-registered", echo(&req.name)),
+                format!(
+                    "must be 1 to 64 letters, digits, '-', '_' or '.', got {}",
+                    echo(&req.name)
+                ),
             ));
         }
-        if !req.push_points.is_empty() && req.generate_push_points != 0 {
-            return Err(ApiError::invalid(
-                "generate_push_points",
-                "give either push_points or generate_push_points, not both",
-            ));
-        }
-        let spec = convert::register_spec(req);
-        let object =
-            Object::from_spec(&spec).map_err(|e| ApiError::from_prefixed(Code::InvalidArgument, "", &e.to_string()))?;
+        let object = checked_object(req)?;
+        let spec = object.to_spec();
+        let stored = crate::store::StoredObject {
+            name: req.name.clone(),
+            version: 0,
+            spec,
+            builtin: false,
+            created_unix_ms: 0,
+        };
+        Ok(convert::object_version(&stored, &object))
+    }
+
+    pub async fn register_object(&self, req: &RegisterObject) -> Result<ObjectVersion, ApiError> {
+        let object = checked_object(req)?;
         // Store the normalised spec (CoM, push points resolved), so a version
         // is rebuilt identically whatever the generator does later.
         let stored = self.store.register_object(&object.to_spec()).await?;
@@ -661,6 +676,42 @@ impl Api {
         })
     }
 
+    /// Records the cells a worker sees and returns those to HALT now. At
+    /// most [`crate::cells::MAX_CELLS_PER_REPORT`] cells; a cell whose id is
+    /// not a cell id, whose texts are too long or whose poses are not
+    /// finite is left out (logged, naming the field), so one bad cell
+    /// never hides the others or their HALTs.
+    pub async fn report_cells(
+        &self,
+        worker: &str,
+        cells: Vec<crate::cells::CellSeen>,
+    ) -> Result<Vec<String>, ApiError> {
+        if worker.is_empty() || worker.len() > 128 {
+            return Err(ApiError::invalid(
+                "worker_id",
+                format!("must be 1 to 128 characters, got {} characters", worker.len()),
+            ));
+        }
+        if cells.len() > crate::cells::MAX_CELLS_PER_REPORT {
+            return Err(ApiError::invalid(
+                "cells",
+                format!("{} cells; at most {}", cells.len(), crate::cells::MAX_CELLS_PER_REPORT),
+            ));
+        }
+        let kept = cells
+            .into_iter()
+            .enumerate()
+            .filter_map(|(i, c)| match check_cell(&c) {
+                Ok(()) => Some(c),
+                Err((field, why)) => {
+                    tracing::warn!(worker = %echo(worker), "a reported cell left out: cells[{i}].{field}: {why}");
+                    None
+                }
+            })
+            .collect();
+        Ok(self.cells.report(worker, kept, crate::store::now_ms()))
+    }
+
     /// A worker process died: its tasks end their attempts now
     /// ([`crate::Store::release_worker`]).
     pub async fn release_worker(&self, worker: &str, reason: &str) -> Result<Vec<String>, ApiError> {
@@ -674,4 +725,59 @@ impl Api {
         tracing::info!(task = %t.id, state = ?t.state, "task completed");
         Ok(t)
     }
+}
+
+/// A registration's object, checked: not a built-in's name, push points
+/// given or generated (not both), and a footprint, CoM, h and points that
+/// core accepts.
+fn checked_object(req: &RegisterObject) -> Result<Object, ApiError> {
+    if switchpush_core::object::builtin_names()
+        .iter()
+        .any(|b| b.eq_ignore_ascii_case(&req.name))
+    {
+        return Err(ApiError::invalid(
+            "name",
+            format!("{} is a built-in object and cannot be re-registered", echo(&req.name)),
+        ));
+    }
+    if !req.push_points.is_empty() && req.generate_push_points != 0 {
+        return Err(ApiError::invalid(
+            "generate_push_points",
+            "give either push_points or generate_push_points, not both",
+        ));
+    }
+    let spec = convert::register_spec(req);
+    Object::from_spec(&spec).map_err(|e| ApiError::from_prefixed(Code::InvalidArgument, "", &e.to_string()))
+}
+
+/// What is wrong with a reported cell, if anything: (field, why).
+fn check_cell(c: &crate::cells::CellSeen) -> Result<(), (&'static str, String)> {
+    let id_ok = !c.cell_id.is_empty()
+        && c.cell_id.len() <= 64
+        && c.cell_id
+            .chars()
+            .all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-');
+    if !id_ok {
+        return Err((
+            "cell_id",
+            format!("not a cell id ([A-Za-z0-9_-], 1 to 64): {}", echo(&c.cell_id)),
+        ));
+    }
+    for (field, v, max) in [
+        ("description_json", &c.description_json, 16_384),
+        ("status", &c.status, 32),
+        ("reason", &c.reason, 1024),
+        ("claimed_by", &c.claimed_by, 256),
+    ] {
+        if v.len() > max {
+            return Err((field, format!("is {} bytes; at most {max}", v.len())));
+        }
+    }
+    if !c.object.iter().flatten().all(|v| v.is_finite()) {
+        return Err(("object", "must be finite".into()));
+    }
+    if !c.pusher.iter().flatten().all(|v| v.is_finite()) {
+        return Err(("pusher", "must be finite".into()));
+    }
+    Ok(())
 }

@@ -19,6 +19,9 @@ use tonic::Code;
 pub enum Role {
     Client,
     Worker,
+    /// May HALT a lab cell from the dashboard (when operator tokens are
+    /// configured; without them any client may).
+    Operator,
 }
 
 impl Role {
@@ -26,6 +29,7 @@ impl Role {
         match self {
             Role::Client => "client",
             Role::Worker => "worker",
+            Role::Operator => "operator",
         }
     }
 }
@@ -40,15 +44,21 @@ pub struct Auth {
 struct Tokens {
     client: Vec<String>,
     worker: Vec<String>,
+    operator: Vec<String>,
+}
+
+/// Whether two secrets are equal, compared in constant time.
+pub fn same_token(a: &str, b: &str) -> bool {
+    same(a, b)
 }
 
 /// Comparison that takes the same time wherever the first difference is.
 fn same(a: &str, b: &str) -> bool {
-    let (a, b) = (a.as_bytes(), b.as_bytes());
-    if a.len() != b.len() {
-        return false;
-    }
-    a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+    // Digests first, so neither the content nor the length of a token
+    // shows in the time a comparison takes.
+    use sha2::{Digest, Sha256};
+    let (a, b) = (Sha256::digest(a.as_bytes()), Sha256::digest(b.as_bytes()));
+    a.iter().zip(b.iter()).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
 impl Auth {
@@ -72,7 +82,11 @@ impl Auth {
             });
         }
         Ok(Auth {
-            inner: Arc::new(Tokens { client, worker }),
+            inner: Arc::new(Tokens {
+                client,
+                worker,
+                operator: Vec::new(),
+            }),
         })
     }
 
@@ -80,7 +94,49 @@ impl Auth {
         match role {
             Role::Client => &self.inner.client,
             Role::Worker => &self.inner.worker,
+            Role::Operator => &self.inner.operator,
         }
+    }
+
+    /// The same tokens with these operator tokens (empty: any client may
+    /// HALT a cell). An operator token is one typed on the dashboard's HALT
+    /// form; it may not also be a client or worker token.
+    pub fn with_operators(self, operator: Vec<String>) -> Result<Auth, ServerError> {
+        if let Some(bad) = operator
+            .iter()
+            .position(|t| t.is_empty() || t.chars().any(char::is_whitespace))
+        {
+            return Err(ServerError::Config {
+                field: "operator_tokens",
+                message: format!("token {bad} is empty or contains whitespace"),
+            });
+        }
+        if operator
+            .iter()
+            .any(|o| self.inner.worker.iter().chain(&self.inner.client).any(|w| same(o, w)))
+        {
+            return Err(ServerError::Config {
+                field: "operator_tokens",
+                message: "a token cannot be both an operator and a client or worker token".into(),
+            });
+        }
+        Ok(Auth {
+            inner: Arc::new(Tokens {
+                client: self.inner.client.clone(),
+                worker: self.inner.worker.clone(),
+                operator,
+            }),
+        })
+    }
+
+    /// The tokens of `role` (the dashboard derives its sessions from them).
+    pub(crate) fn tokens_for(&self, role: Role) -> &[String] {
+        self.tokens(role)
+    }
+
+    /// Whether `token` is one of `role`'s (compared in constant time).
+    pub fn is_token(&self, role: Role, token: &str) -> bool {
+        self.tokens(role).iter().any(|t| same(t, token))
     }
 
     /// Whether a role runs without tokens.
@@ -96,7 +152,7 @@ impl Auth {
                 continue;
             }
             let field = match role {
-                Role::Client => "client_tokens",
+                Role::Client | Role::Operator => "client_tokens",
                 Role::Worker => "worker_tokens",
             };
             if let Some(addr) = addrs.iter().find(|a| !a.ip().is_loopback()) {
@@ -132,7 +188,7 @@ impl Auth {
             return Ok(());
         }
         let other = match role {
-            Role::Client => Role::Worker,
+            Role::Client | Role::Operator => Role::Worker,
             Role::Worker => Role::Client,
         };
         if self.tokens(other).iter().any(|t| same(t, token)) {

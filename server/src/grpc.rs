@@ -320,6 +320,33 @@ impl WorkerService for Grpc {
             .map(|task_ids| pb::ReleaseWorkerResponse { task_ids }))
     }
 
+    async fn report_cells(&self, req: Request<pb::ReportCellsRequest>) -> Reply<pb::ReportCellsResponse> {
+        let r = req.into_inner();
+        let now = crate::store::now_ms();
+        let cells = r
+            .cells
+            .into_iter()
+            .map(|c| crate::cells::CellSeen {
+                worker_id: r.worker_id.clone(),
+                reported_unix_ms: now,
+                object: c.object.map(|p| [p.x, p.y, p.theta]),
+                pusher: c.pusher.map(|p| [p.x, p.y]),
+                pusher_lifted: c.pusher_lifted,
+                cell_id: c.cell_id,
+                description_json: c.description_json,
+                status: c.status,
+                reason: c.reason,
+                heard_ms_ago: c.heard_ms_ago,
+                claimed_by: c.claimed_by,
+            })
+            .collect();
+        ok(self
+            .api
+            .report_cells(&r.worker_id, cells)
+            .await
+            .map(|halt_cells| pb::ReportCellsResponse { halt_cells }))
+    }
+
     // The reads a task needs, with worker credentials.
 
     async fn get_object(&self, req: Request<pb::GetObjectRequest>) -> Reply<pb::ObjectVersion> {

@@ -11,6 +11,8 @@
 //!   stored episodes.
 //! - [`grpc`], [`rest`]: the two front ends.
 //! - [`auth`]: tokens and roles.
+//! - [`dashboard`]: the web pages at `/`; [`cells`]: the lab cells the
+//!   workers report, for them.
 //! - [`plan`]: the Plan call over `switchpush_core`.
 //! - [`tolerance`]: the goal tolerances a task may ask for (shared with the CLI).
 //! - [`train_config`]: a training task's typed configuration onto core's.
@@ -28,7 +30,9 @@
 
 pub mod api;
 pub mod auth;
+pub mod cells;
 pub mod convert;
+pub mod dashboard;
 pub mod episodes;
 pub mod error;
 pub mod grpc;

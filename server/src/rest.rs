@@ -280,6 +280,14 @@ async fn task_events(
         return api.task_events(&id, after).await.map(|l| Json(l).into_response());
     }
     let rx = api.watch_task(&id, after, shutdown).await?;
+    Ok(event_stream(rx))
+}
+
+/// A task's events as server-sent events: `id` the seq, `event` the kind
+/// (state, epoch, episode, progress; `error` with an ErrorBody when the
+/// watch ends otherwise), `data` the TaskEvent as JSON. The REST API's and
+/// the dashboard's task streams.
+pub(crate) fn event_stream(rx: tokio::sync::mpsc::Receiver<Result<TaskEvent, ApiError>>) -> Response {
     let events = tokio_stream::StreamExt::map(tokio_stream::wrappers::ReceiverStream::new(rx), |e| {
         Ok::<_, std::convert::Infallible>(match e {
             Ok(e) => SseEvent::default()
@@ -303,7 +311,7 @@ async fn task_events(
             }
         })
     });
-    Ok(Sse::new(events).keep_alive(KeepAlive::default()).into_response())
+    Sse::new(events).keep_alive(KeepAlive::default()).into_response()
 }
 
 #[utoipa::path(get, path = "/api/v1/tasks/{id}/episodes", tag = "episodes",

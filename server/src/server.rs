@@ -31,6 +31,9 @@ pub struct ServerConfig {
     pub client_tokens: Vec<String>,
     /// Bearer tokens of `WorkerService`.
     pub worker_tokens: Vec<String>,
+    /// Tokens an operator types to HALT a cell from the dashboard (none:
+    /// any client may).
+    pub operator_tokens: Vec<String>,
     /// Lease length when a worker asks for 0 seconds (1..=600).
     pub default_lease_seconds: u32,
     /// A task whose lease lapses this many times fails.
@@ -47,6 +50,7 @@ impl ServerConfig {
             db_path: db_path.into(),
             client_tokens: Vec::new(),
             worker_tokens: Vec::new(),
+            operator_tokens: Vec::new(),
             default_lease_seconds: 30,
             max_attempts: 3,
             reaper_interval: Duration::from_secs(1),
@@ -79,7 +83,8 @@ pub async fn serve(
             message: "must be positive".into(),
         });
     }
-    let auth = Auth::new(config.client_tokens.clone(), config.worker_tokens.clone())?;
+    let auth = Auth::new(config.client_tokens.clone(), config.worker_tokens.clone())?
+        .with_operators(config.operator_tokens.clone())?;
     let grpc_addr = grpc.local_addr()?;
     let http_addr = http.local_addr()?;
     auth.check_startup(&[grpc_addr, http_addr])?;
@@ -192,8 +197,9 @@ pub async fn serve(
             stopped(stop_rx.clone()),
         );
 
-    // REST.
-    let router = crate::rest::router(api, auth, stop_rx.clone());
+    // REST and the dashboard.
+    let dashboard = crate::dashboard::router(api.clone(), auth.clone(), stop_rx.clone());
+    let router = crate::rest::router(api, auth, stop_rx.clone()).merge(dashboard);
     let http_server = axum::serve(http, router).with_graceful_shutdown(stopped(stop_rx.clone()));
 
     tracing::info!(grpc = %grpc_addr, http = %http_addr, db = %config.db_path.display(), "switchpush server listening");

@@ -39,6 +39,10 @@ pub struct ServeArgs {
     /// A worker bearer token (repeatable; env SWITCHPUSH_WORKER_TOKENS).
     #[arg(long = "worker-token", value_name = "T")]
     worker_tokens: Vec<String>,
+    /// A token an operator types to HALT a cell from the dashboard
+    /// (repeatable; env SWITCHPUSH_OPERATOR_TOKENS). None: any client may.
+    #[arg(long = "operator-token", value_name = "T")]
+    operator_tokens: Vec<String>,
     /// Do not start the embedded worker.
     #[arg(long = "no-worker")]
     no_worker: bool,
@@ -196,6 +200,7 @@ struct ServeFile {
     db: Option<PathBuf>,
     client_tokens: Option<Vec<String>>,
     worker_tokens: Option<Vec<String>>,
+    operator_tokens: Option<Vec<String>>,
     embedded_worker: Option<bool>,
     worker_slots: Option<usize>,
     worker_memory_mb: Option<u64>,
@@ -203,12 +208,13 @@ struct ServeFile {
     max_attempts: Option<u32>,
 }
 
-const SERVE_KEYS: [&str; 10] = [
+const SERVE_KEYS: [&str; 11] = [
     "grpc_addr",
     "http_addr",
     "db",
     "client_tokens",
     "worker_tokens",
+    "operator_tokens",
     "embedded_worker",
     "worker_slots",
     "worker_memory_mb",
@@ -224,6 +230,7 @@ impl ServeFile {
             db: f.take("db")?,
             client_tokens: f.take("client_tokens")?,
             worker_tokens: f.take("worker_tokens")?,
+            operator_tokens: f.take("operator_tokens")?,
             embedded_worker: f.take("embedded_worker")?,
             worker_slots: f.take("worker_slots")?,
             worker_memory_mb: f.take("worker_memory_mb")?,
@@ -243,6 +250,7 @@ pub struct ServeSettings {
     pub db: PathBuf,
     pub client_tokens: Vec<String>,
     pub worker_tokens: Vec<String>,
+    pub operator_tokens: Vec<String>,
     pub embedded_worker: bool,
     pub worker_slots: usize,
     /// The embedded worker's memory limit (MiB); `None`: none (the
@@ -284,6 +292,10 @@ pub fn settings(a: &ServeArgs, env: Env) -> Result<ServeSettings> {
         worker_tokens: nonempty(&a.worker_tokens)
             .or_else(|| env_list(env, "SWITCHPUSH_WORKER_TOKENS"))
             .or(file.worker_tokens)
+            .unwrap_or_default(),
+        operator_tokens: nonempty(&a.operator_tokens)
+            .or_else(|| env_list(env, "SWITCHPUSH_OPERATOR_TOKENS"))
+            .or(file.operator_tokens)
             .unwrap_or_default(),
         embedded_worker: !a.no_worker && file.embedded_worker.unwrap_or(true),
         zenoh: a.zenoh.controller(),
@@ -445,6 +457,7 @@ async fn serve(s: ServeSettings) -> Result<()> {
     let mut config = switchpush_server::ServerConfig::new(&s.db);
     config.client_tokens = s.client_tokens.clone();
     config.worker_tokens = s.worker_tokens.clone();
+    config.operator_tokens = s.operator_tokens.clone();
     config.default_lease_seconds = s.lease_seconds;
     config.max_attempts = s.max_attempts;
     let grpc = tokio::net::TcpListener::bind(s.grpc_addr)
@@ -465,7 +478,7 @@ async fn serve(s: ServeSettings) -> Result<()> {
     };
     let mut server = tokio::spawn(switchpush_server::serve(config, grpc, http, wait(stop_rx.clone())));
     println!(
-        "switchpush serving gRPC on {grpc_addr}, REST on http://{http_addr}/api/v1, database {}",
+        "switchpush serving gRPC on {grpc_addr}, the dashboard on http://{http_addr}/, REST on http://{http_addr}/api/v1, database {}",
         s.db.display()
     );
     if open {

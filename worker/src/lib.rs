@@ -61,6 +61,7 @@
 //! bounded by `TrainConfig::from_task_json`, which the server also runs at
 //! submit: unknown keys and out-of-range values never reach a worker.
 
+mod cells;
 mod jobs;
 mod lease;
 pub mod live;
@@ -250,6 +251,10 @@ pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Re
     let mut set = tokio::task::JoinSet::new();
     for slot in plan {
         set.spawn(lease::slot_loop(ctx.clone(), slot, stop_rx.clone()));
+    }
+    // A worker that drives cells tells the dashboard what they do.
+    if ctx.config.live_episodes {
+        set.spawn(cells::watch_cells(ctx.clone(), stop_rx.clone()));
     }
     tokio::select! {
         _ = shutdown => {}

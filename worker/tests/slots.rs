@@ -148,6 +148,13 @@ impl WorkerService for Mock {
         Err(Status::unimplemented("not in this test"))
     }
 
+    async fn report_cells(
+        &self,
+        _: Request<pb::ReportCellsRequest>,
+    ) -> Result<Response<pb::ReportCellsResponse>, Status> {
+        Ok(Response::new(pb::ReportCellsResponse::default()))
+    }
+
     /// The built-in T for training; no object L (the live task then fails
     /// at once, after it was leased and started).
     async fn get_object(&self, req: Request<pb::GetObjectRequest>) -> Result<Response<pb::ObjectVersion>, Status> {

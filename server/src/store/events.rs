@@ -148,4 +148,13 @@ impl Store {
         .await?;
         rows.iter().map(event_from_row).collect()
     }
+
+    /// The seq of a task's last event (0 when it has none).
+    pub async fn last_event_seq(&self, task_id: &str) -> Result<u64> {
+        let seq: Option<i64> = sqlx::query_scalar("SELECT MAX(seq) FROM task_events WHERE task_id = ?")
+            .bind(task_id)
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(seq.unwrap_or(0).max(0) as u64)
+    }
 }

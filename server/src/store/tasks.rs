@@ -186,6 +186,21 @@ impl Store {
         Ok(TaskPage { tasks, next_page_token })
     }
 
+    /// How many tasks there are of each (state, kind) that has any.
+    pub async fn task_counts(&self) -> Result<Vec<(TaskState, TaskKind, u64)>> {
+        let rows = sqlx::query("SELECT state, kind, COUNT(*) AS n FROM tasks GROUP BY state, kind")
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter()
+            .map(|r| {
+                let state: String = r.try_get("state")?;
+                let kind: String = r.try_get("kind")?;
+                let n: i64 = r.try_get("n")?;
+                Ok((TaskState::from_db(&state), TaskKind::from_db(&kind), n.max(0) as u64))
+            })
+            .collect()
+    }
+
     /// Cancels a task: a queued one at once; a leased or running one gets
     /// `cancel_requested`, seen by its worker on the next heartbeat. A
     /// finished task is returned unchanged.
