@@ -8,6 +8,8 @@
 //!   `--loads` times (the longest of `--episodes` random-selector episodes
 //!   of `BENCH_OBJECT` held to 2 mm / 0.5°: with L and 300, one at the
 //!   70-decision limit);
+//! - the cells page's drawing rate of a simulated cell seen by a live
+//!   worker;
 //! - the latency from a worker's progress report (the event's server time)
 //!   to the DOM update it causes on a task's page, over a training task's
 //!   epochs and an evaluation's episodes.
@@ -201,6 +203,61 @@ async fn main() -> Result<()> {
     let dom_updates = lat.len();
     let _ = b.find(Locator::Css("#curves")).await?;
 
+    // The cells page: frames drawn per second from the cells stream, with a
+    // simulated cell seen by a live worker.
+    let endpoint = switchpush_gateway_sim::free_loopback_endpoint()?;
+    let cell_config =
+        switchpush_gateway_sim::SimCellConfig::new("bench1", switchpush_core::Object::builtin("T")?, [0.1, 0.0, 0.0]);
+    let ep = endpoint.clone();
+    let cell = tokio::task::spawn_blocking(move || {
+        switchpush_gateway_sim::SimCell::start_with(
+            cell_config,
+            &switchpush_cell::ZenohOptions {
+                listen: vec![ep],
+                ..Default::default()
+            },
+        )
+    })
+    .await??;
+    let mut lw = switchpush_worker::WorkerConfig::new(format!("http://{ga}"));
+    lw.worker_id = "bench-live".into();
+    lw.live_episodes = true;
+    lw.work_dir = dir.path().join("live");
+    lw.zenoh = switchpush_cell::ZenohOptions {
+        connect: vec![endpoint],
+        ..Default::default()
+    };
+    let (lstop_tx, lstop_rx) = tokio::sync::oneshot::channel::<()>();
+    let live_worker = tokio::spawn(switchpush_worker::run(lw, async move {
+        let _ = lstop_rx.await;
+    }));
+    b.goto(&format!("{base}/cells")).await?;
+    let seconds = 10.0;
+    loop {
+        let v = b
+            .execute(
+                "return !!document.querySelector('article.cell[data-cell=bench1][data-described=true]');",
+                vec![],
+            )
+            .await?;
+        if v == json!(true) {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let f0 = b
+        .execute("return window.__cellFrames;", vec![])
+        .await?
+        .as_f64()
+        .unwrap_or(0.0);
+    tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    let f1 = b
+        .execute("return window.__cellFrames;", vec![])
+        .await?
+        .as_f64()
+        .unwrap_or(0.0);
+    let cell_hz = (f1 - f0) / seconds;
+
     let (o1, o2, e1, e2, l) = (
         stats(ov_ttfb),
         stats(ov_full),
@@ -225,7 +282,11 @@ async fn main() -> Result<()> {
         "  progress report → DOM update: median {:.1} ms, p99 {:.1} ms over {} epoch events ({} epochs; events that arrive while a fragment loads are folded into the next load)",
         l.median, l.p99, l.n, epochs
     );
+    println!("  cells page: {cell_hz:.1} drawings/s of a cell over {seconds} s (the worker reports every 50 ms)");
     let _ = (e1.n, dom_updates);
+    let _ = lstop_tx.send(());
+    let _ = live_worker.await;
+    drop(cell);
 
     let _ = b.close().await;
     let _ = driver.kill();

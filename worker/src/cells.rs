@@ -1,6 +1,6 @@
 //! The cells this worker sees: a worker with live episodes listens to
 //! every cell's description, heartbeat, mocap and pusher state on zenoh,
-//! and tells the server what it sees every 100 ms
+//! and tells the server what it sees 20 times a second
 //! (`WorkerService.ReportCells`), so the dashboard can show each cell
 //! live with no zenoh link of its own. A cell an operator asked to HALT on
 //! the dashboard comes back in the answer, and gets a HALT from here at
@@ -19,9 +19,10 @@ use switchpush_proto::v1 as pb;
 use tokio::sync::watch;
 use zenoh::Wait;
 
-/// How often the cells are reported while any is seen (10 Hz, the
-/// dashboard's live drawing), and while none is.
-const REPORT_EVERY: Duration = Duration::from_millis(100);
+/// How often the cells are reported while any is seen (20 Hz, on a fixed
+/// schedule: the dashboard draws a cell at least 10 times a second), and
+/// while none is.
+const REPORT_EVERY: Duration = Duration::from_millis(50);
 const IDLE_REPORT_EVERY: Duration = Duration::from_secs(1);
 /// A cell not heard for this long is no longer reported.
 const FORGET_AFTER: Duration = Duration::from_secs(5);
@@ -249,6 +250,7 @@ pub(crate) async fn watch_cells(ctx: Arc<Ctx>, mut stop: watch::Receiver<bool>) 
     };
     let mut client = ctx.worker.clone();
     let mut failing = false;
+    let mut next = tokio::time::Instant::now();
     loop {
         let cells = reports(&seen);
         let every = if cells.is_empty() {
@@ -273,7 +275,13 @@ pub(crate) async fn watch_cells(ctx: Arc<Ctx>, mut stop: watch::Receiver<bool>) 
             }
             Err(_) => {}
         }
-        if crate::nap(every, &mut stop).await {
+        // A fixed rate, whatever the report's round trip took.
+        next += every;
+        let now = tokio::time::Instant::now();
+        if next < now {
+            next = now;
+        }
+        if crate::nap(next - now, &mut stop).await {
             break;
         }
     }

@@ -106,7 +106,7 @@ async fn cell_cards(d: &Dashboard, viewer: &Viewer) -> Markup {
                     }
                     button.danger type="submit" { "HALT" }
                 }
-                p.muted { small { "Sent through a worker, within about 0.1 s, and re-sent until the cell reports HALTED. Not an emergency stop: use the cell's own." } }
+                p.muted { small { "Sent through a worker, within about 0.05 s, and re-sent until the cell reports HALTED. Not an emergency stop: use the cell's own." } }
                 p.notice data-halt-note=(c.cell_id) hidden[note.is_none()] { (note.unwrap_or_default()) }
             }
         });
@@ -161,7 +161,7 @@ fn snapshot(d: &Dashboard) -> String {
 }
 
 /// Server-sent `cells` events: a snapshot on every report (at most every
-/// 50 ms) and at least every second, until the server stops.
+/// 40 ms) and at least every second, until the server stops.
 pub async fn events(State(d): State<Dashboard>) -> Response {
     let mut sub = d.api.cells().subscribe();
     let mut shutdown = d.shutdown.clone();
@@ -174,7 +174,7 @@ pub async fn events(State(d): State<Dashboard>) -> Response {
             {
                 return;
             }
-            tokio::time::sleep(Duration::from_millis(50)).await;
+            tokio::time::sleep(Duration::from_millis(40)).await;
             tokio::select! {
                 r = sub.recv() => if matches!(r, Err(tokio::sync::broadcast::error::RecvError::Closed)) { return },
                 _ = tokio::time::sleep(Duration::from_secs(1)) => {}
