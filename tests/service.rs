@@ -288,6 +288,7 @@ async fn train_watch_download_evaluate_plan_and_rest_agree() {
     let result: Value = serde_json::from_str(&done.result_json).unwrap();
     assert_eq!(result["epochs"], 2);
     assert_eq!(result["final_eval"]["episodes"], 2);
+    assert_eq!(result["outcome"], "trained the 2 epochs asked for", "{result}");
 
     // The model version, its metrics, its bytes.
     let models = step("list models", 10, c.list_models(Some("box"))).await.unwrap();
@@ -384,6 +385,40 @@ async fn train_watch_download_evaluate_plan_and_rest_agree() {
     assert_eq!(m["size_bytes"], model.size_bytes);
     assert_eq!(m["aliases"], json!(["production"]));
 
+    worker.stop().await;
+    svc.stop().await;
+}
+
+/// Issue 13: trained to the targets (no epoch count), a task that does not
+/// meet them within its cap ends there and says so.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn training_to_the_targets_stops_at_the_cap_saying_why() {
+    let svc = Service::start("cap").await;
+    let c = svc.client().await;
+    let worker = spawn_worker(svc.worker("w-cap", 10));
+    let mut spec = train_spec("T", 0, 1);
+    spec.config = None;
+    spec.config_json = serde_json::json!({
+        "episodes_per_epoch": 1, "eval_episodes": 0,
+        "targets": {"max_epochs": 2, "train_success": 1.0, "screen_episodes": 1, "eval_episodes": 1}
+    })
+    .to_string();
+    let task = step("submit train", 10, c.submit_train(spec)).await.unwrap();
+    let done = step("train", 120, c.wait_for_task(&task.id, Duration::from_secs(110)))
+        .await
+        .unwrap();
+    assert_eq!(done.state(), pb::TaskState::Succeeded, "{}", done.error);
+    let result: Value = serde_json::from_str(&done.result_json).unwrap();
+    assert_eq!(
+        (result["epochs"].as_u64(), result["targets_met"].as_bool()),
+        (Some(2), Some(false)),
+        "{result}"
+    );
+    let outcome = result["outcome"].as_str().unwrap();
+    assert!(
+        outcome.starts_with("stopped at the cap of 2 epochs without meeting the targets"),
+        "{outcome}"
+    );
     worker.stop().await;
     svc.stop().await;
 }

@@ -251,7 +251,8 @@ fn model_file_round_trip_and_errors() {
     let back = ModelFile::load(&path).unwrap();
     assert_eq!(back, model);
     assert_eq!(back.object.push_points.len(), 6);
-    assert_eq!(back.network.layer_sizes, vec![3, 10, 10, 6]);
+    // The default network: two hidden layers of 64.
+    assert_eq!(back.network.layer_sizes, vec![3, 64, 64, 6]);
     assert_eq!(back.metrics.epochs, 1);
 
     // The loaded policy computes what the trainer's does.

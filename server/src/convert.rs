@@ -258,6 +258,7 @@ macro_rules! train_config_in_module {
             }),
             eval_episodes: $c.eval_episodes,
             eval_seed: $c.eval_seed,
+            preset: $c.preset.clone(),
         }
     };
 }

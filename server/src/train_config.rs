@@ -106,6 +106,7 @@ impl TrainConfig {
             put(&mut m, k, v);
         }
         put(&mut m, "double_q", self.double_q);
+        put(&mut m, "preset", self.preset.clone());
         put(&mut m, "eval_seed", self.eval_seed);
         put_pose(&mut m, prefix, "goal", self.goal)?;
         put_pose(&mut m, prefix, "state_scale", self.state_scale)?;
@@ -212,7 +213,30 @@ mod tests {
             }),
             eval_episodes: Some(5),
             eval_seed: Some(11),
+            preset: Some("paper".into()),
         }
+    }
+
+    /// Issue 13: the typed configuration names a preset; what it leaves
+    /// out takes the preset's values.
+    #[test]
+    fn a_typed_preset_reaches_cores_config() {
+        let typed = TrainConfig {
+            preset: Some("paper".into()),
+            episodes_per_epoch: Some(4),
+            ..TrainConfig::default()
+        };
+        let text = typed.to_task_json("train.config").unwrap().to_string();
+        let (c, _, _) = CoreConfig::from_task_json(&text, "train.config").unwrap();
+        assert_eq!(
+            c,
+            CoreConfig {
+                episodes_per_epoch: 4,
+                ..CoreConfig::paper()
+            }
+        );
+        let (d, _, _) = CoreConfig::from_task_json("{}", "train.config").unwrap();
+        assert_eq!(d, CoreConfig::default());
     }
 
     /// Issue 11, finding 6: every field of the typed configuration reaches

@@ -277,9 +277,11 @@ pub struct TrainSpec {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrainConfig {
-    /// The Q-network (absent: two hidden layers of 10, Table 2).
+    /// The Q-network (absent: the preset's; by default two hidden layers of
+    /// 64, with the paper preset 10, 10 as Table 2).
     pub net: Option<NetConfig>,
-    /// The online network's optimizer (absent: SGD as in Sec. 4.3).
+    /// The online network's optimizer (absent: the preset's; by default
+    /// Adam at 1e-3, with the paper preset SGD at 1e-4 as Sec. 4.3).
     pub optimizer: Option<OptimizerConfig>,
     /// Discount factor γ, in [0, 1]; default 0.9 (Table 3).
     #[schema(minimum = 0.0, maximum = 1.0)]
@@ -341,6 +343,12 @@ pub struct TrainConfig {
     pub eval_episodes: Option<u32>,
     /// Seed of the final evaluation's starts; default 7.
     pub eval_seed: Option<u64>,
+    /// The values every absent field takes: `default` (or absent), the
+    /// configuration that meets the training targets (Adam at 1e-3, 64-64);
+    /// or `paper`, the paper's (SGD at 1e-4, 10-10: Table 2, Sec. 4.3). The
+    /// fields given refine it.
+    #[schema(pattern = "^(default|paper)$")]
+    pub preset: Option<String>,
 }
 
 /// `NetConfig`.
@@ -348,7 +356,7 @@ pub struct TrainConfig {
 #[serde(default, deny_unknown_fields)]
 pub struct NetConfig {
     /// Hidden layer widths, input to output: at most 8 layers, each 1 to
-    /// 256 wide (empty: no hidden layer; [10, 10] when `net` is absent).
+    /// 256 wide (empty: no hidden layer; the preset's when `net` is absent: [64, 64], or [10, 10] with the paper preset).
     #[schema(max_items = 8)]
     pub hidden: Vec<u32>,
 }
@@ -356,7 +364,7 @@ pub struct NetConfig {
 /// `Optimizer`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
 pub enum Optimizer {
-    /// SGD, the default.
+    /// The preset's: Adam by default, SGD with the paper preset.
     #[default]
     #[serde(rename = "OPTIMIZER_UNSPECIFIED")]
     Unspecified,
@@ -372,7 +380,8 @@ pub enum Optimizer {
 #[serde(default, deny_unknown_fields)]
 pub struct OptimizerConfig {
     pub kind: Optimizer,
-    /// Learning rate, in (0, 10]; default 1e-4.
+    /// Learning rate, in (0, 10]; default the preset's: 1e-3 (the paper
+    /// preset: 1e-4).
     #[schema(exclusive_minimum = 0.0, maximum = 10.0)]
     pub learning_rate: Option<f64>,
     /// SGD momentum, in [0, 1]; default 0.9.

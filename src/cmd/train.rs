@@ -56,20 +56,29 @@ pub struct TrainArgs {
     /// Append one JSON line of metrics per epoch to this file.
     #[arg(long, value_name = "FILE")]
     log: Option<PathBuf>,
-    #[arg(long, value_enum, default_value = "sgd")]
-    optimizer: OptimizerArg,
-    /// Learning rate (default 1e-4, the paper's).
+    /// The settings every flag and key not given takes: `default` (Adam at
+    /// 1e-3, a 64-64 network: meets the training targets) or `paper` (SGD at
+    /// 1e-4, 10-10: Table 2, Sec. 4.3).
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(switchpush_core::learn::PRESETS), default_value = "default")]
+    preset: String,
+    /// The optimizer [default: the preset's: adam, or sgd with the paper
+    /// preset].
+    #[arg(long, value_enum)]
+    optimizer: Option<OptimizerArg>,
+    /// Learning rate [default: the preset's: 1e-3, or 1e-4 with the paper
+    /// preset].
     #[arg(long, value_parser = args::finite, allow_hyphen_values = true)]
     lr: Option<f64>,
-    /// Hidden layer widths of the Q-network, e.g. 64,64 (default 10,10:
-    /// the paper's Table 2).
+    /// Hidden layer widths of the Q-network, e.g. 64,64 [default: the
+    /// preset's: 64,64, or 10,10 (the paper's Table 2)].
     #[arg(long, value_name = "W1,W2,...", value_delimiter = ',')]
     hidden: Option<Vec<usize>>,
     /// Training episodes per epoch.
     #[arg(long = "episodes-per-epoch")]
     episodes_per_epoch: Option<usize>,
-    /// A JSON file of training hyperparameters (TrainConfig; missing fields
-    /// take their defaults). The flags above override it.
+    /// A JSON file of training hyperparameters (TrainConfig's keys, as a
+    /// train task's `config_json`; missing ones take the preset's). The
+    /// flags above override it.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Episodes of the final evaluation (0: none).
@@ -117,15 +126,23 @@ fn train_config(a: &TrainArgs) -> Result<TrainConfig> {
     let mut config = match &a.config {
         Some(path) => {
             let text = std::fs::read_to_string(path).with_context(|| format!("--config {}", path.display()))?;
-            serde_json::from_str(&text)
-                .with_context(|| format!("--config {}: not a valid TrainConfig", path.display()))?
+            let mut v: serde_json::Value =
+                serde_json::from_str(&text).with_context(|| format!("--config {}: not valid JSON", path.display()))?;
+            if let Some(m) = v.as_object_mut() {
+                m.entry("preset").or_insert_with(|| a.preset.clone().into());
+            }
+            TrainConfig::from_task_json(&v.to_string(), &format!("--config {}", path.display()))
+                .map_err(anyhow::Error::msg)?
+                .0
         }
-        None => TrainConfig::default(),
+        None => TrainConfig::preset(&a.preset).context("--preset: unknown preset")?,
     };
-    config.optimizer.kind = match a.optimizer {
-        OptimizerArg::Sgd => OptimizerKind::Sgd,
-        OptimizerArg::Adam => OptimizerKind::Adam,
-    };
+    if let Some(o) = a.optimizer {
+        config.optimizer.kind = match o {
+            OptimizerArg::Sgd => OptimizerKind::Sgd,
+            OptimizerArg::Adam => OptimizerKind::Adam,
+        };
+    }
     if let Some(lr) = a.lr {
         config.optimizer.learning_rate = lr;
     }

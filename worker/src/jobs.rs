@@ -252,7 +252,35 @@ fn train_job(
     let model = out.model;
     let bytes = serde_json::to_vec_pretty(&model).map_err(|e| e.to_string())?;
     let p = trainer.progress();
+    let t = &trainer.config().targets;
+    // What became of it, in words (issue 13: a task trained to the targets
+    // ends in bounded time and says how).
+    let outcome = match (plan.epochs, p.targets_met_epoch) {
+        (Some(n), _) => format!("trained the {n} epochs asked for"),
+        (None, Some(e)) => format!(
+            "met the targets at epoch {e} (training success ≥ {} first at epoch {}; greedy evaluation ≥ {})",
+            t.train_success,
+            p.train_target_epoch.map_or("–".to_string(), |e| e.to_string()),
+            t.stop_success
+        ),
+        (None, None) => format!(
+            "stopped at the cap of {} epochs without meeting the targets: {}; the model is the last epoch's",
+            trainer.epoch(),
+            match (p.train_target_epoch, &p.last_eval) {
+                (None, _) => format!("training success never reached {}", t.train_success),
+                (Some(e), Some(ev)) => format!(
+                    "training success reached {} at epoch {e}, the last full evaluation scored {:.3} (target {})",
+                    t.train_success, ev.success_rate, t.stop_success
+                ),
+                (Some(e), None) => format!(
+                    "training success reached {} at epoch {e}, but no greedy screening reached {}",
+                    t.train_success, t.eval_success
+                ),
+            }
+        ),
+    };
     let result = json!({
+        "outcome": outcome,
         "object": trainer.executor().object().name(),
         "method": trainer.executor().config().method,
         "seed": trainer.seed(),

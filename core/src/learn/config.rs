@@ -1,4 +1,7 @@
-//! Training configuration, with the paper's values as defaults, its bounds
+//! Training configuration: defaults that meet the training targets (Adam at
+//! 1e-3 and a 64-64 network, BENCHMARKS.md "Training to the targets"), the
+//! paper's own settings as the named preset [`TrainConfig::paper`] (SGD at
+//! 1e-4 and a 10-10 network: Table 2, Sec. 4.3), its bounds
 //! ([`TrainConfig::validate`]), and the parser of a training task's
 //! configuration JSON ([`TrainConfig::from_task_json`]) that the server
 //! runs at submit and the worker again before training.
@@ -17,7 +20,8 @@ use serde_json::{Map, Value};
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct NetConfig {
-    /// Hidden layer widths (Table 2: two layers of 10): at most
+    /// Hidden layer widths (default 64, 64; Table 2: two layers of 10, the
+    /// `paper` preset): at most
     /// [`TrainConfig::MAX_HIDDEN_LAYERS`] (8) layers, each 1 to
     /// [`TrainConfig::MAX_HIDDEN_WIDTH`] (256) wide (so the weights,
     /// optimizer state and target net of a checkpoint stay far below the
@@ -27,7 +31,7 @@ pub struct NetConfig {
 
 impl Default for NetConfig {
     fn default() -> Self {
-        NetConfig { hidden: vec![10, 10] }
+        NetConfig { hidden: vec![64, 64] }
     }
 }
 
@@ -35,20 +39,22 @@ impl Default for NetConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum OptimizerKind {
-    /// SGD with momentum (the paper's).
-    #[default]
+    /// SGD with momentum (the paper's, Sec. 4.3).
     Sgd,
+    /// Adam, the default.
+    #[default]
     Adam,
 }
 
-/// Optimizer settings (Sec. 4.3: SGD, lr 1e-4, momentum 0.9, weight decay
-/// 1e-5).
+/// Optimizer settings: by default Adam at lr 1e-3 (which meets the
+/// targets); the paper's (Sec. 4.3: SGD, lr 1e-4, momentum 0.9, weight decay
+/// 1e-5) are [`TrainConfig::paper`]'s.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OptimConfig {
-    /// `"sgd"` (default) or `"adam"`.
+    /// `"adam"` (default) or `"sgd"`.
     pub kind: OptimizerKind,
-    /// In (0, 10] (default 1e-4).
+    /// In (0, 10] (default 1e-3; the paper's 1e-4).
     pub learning_rate: f64,
     /// SGD momentum, in [0, 1] (default 0.9).
     pub momentum: f64,
@@ -68,8 +74,8 @@ pub struct OptimConfig {
 impl Default for OptimConfig {
     fn default() -> Self {
         OptimConfig {
-            kind: OptimizerKind::Sgd,
-            learning_rate: 1e-4,
+            kind: OptimizerKind::Adam,
+            learning_rate: 1e-3,
             momentum: 0.9,
             dampening: 0.0,
             weight_decay: 1e-5,
@@ -205,6 +211,54 @@ impl Default for TrainConfig {
             state_scale: None,
             targets: Targets::default(),
         }
+    }
+}
+
+/// The names [`TrainConfig::preset`] knows.
+pub const PRESETS: [&str; 2] = ["default", "paper"];
+
+impl TrainConfig {
+    /// The paper's settings: the defaults with its network and optimizer,
+    /// two hidden layers of 10 (Table 2) and SGD at lr 1e-4 with momentum
+    /// 0.9 and weight decay 1e-5 (Sec. 4.3). BENCHMARKS.md shows they do not
+    /// reach the training targets within 100 epochs on T; `switchpush repro`
+    /// uses them where it reproduces the paper's own setting.
+    pub fn paper() -> TrainConfig {
+        TrainConfig {
+            net: NetConfig { hidden: vec![10, 10] },
+            optimizer: OptimConfig {
+                kind: OptimizerKind::Sgd,
+                learning_rate: 1e-4,
+                ..OptimConfig::default()
+            },
+            ..TrainConfig::default()
+        }
+    }
+
+    /// A named preset: `default` or `paper` ([`PRESETS`]).
+    pub fn preset(name: &str) -> Option<TrainConfig> {
+        match name {
+            "default" => Some(TrainConfig::default()),
+            "paper" => Some(TrainConfig::paper()),
+            _ => None,
+        }
+    }
+}
+
+/// `over` laid on `base`: objects merged key by key, anything else replaced.
+fn overlay(base: &mut Value, over: Value) {
+    match (base, over) {
+        (Value::Object(b), Value::Object(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) if slot.is_object() && v.is_object() => overlay(slot, v),
+                    _ => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o,
     }
 }
 
@@ -486,6 +540,23 @@ impl TrainConfig {
         };
         let episodes = take_u64("eval_episodes")?;
         let seed = take_u64("eval_seed")?;
+        let base = match map.remove("preset") {
+            None => TrainConfig::default(),
+            Some(Value::String(name)) => TrainConfig::preset(&name).ok_or_else(|| {
+                format!(
+                    "{field}.preset: unknown preset {}; one of {}",
+                    clip(&format!("{name:?}")),
+                    PRESETS.join(", ")
+                )
+            })?,
+            Some(other) => {
+                return Err(format!(
+                    "{field}.preset: must be a string ({}), got {}",
+                    PRESETS.join(", "),
+                    clip(&other.to_string())
+                ));
+            }
+        };
         if let Some(n) = episodes
             && n > Self::MAX_EVAL_EPISODES as u64
         {
@@ -502,7 +573,10 @@ impl TrainConfig {
             known.insert(k.to_string(), Value::Null);
         }
         check_keys(field, &map, &known)?;
-        let config: TrainConfig = match serde_json::from_value(Value::Object(map.clone())) {
+        // The preset's values under the given ones.
+        let mut merged = serde_json::to_value(&base).map_err(|e| format!("{field}: {e}"))?;
+        overlay(&mut merged, Value::Object(map.clone()));
+        let config: TrainConfig = match serde_json::from_value(merged) {
             Ok(c) => c,
             Err(e) => return Err(locate(field, &map, &e)),
         };
@@ -543,6 +617,35 @@ mod tests {
             TrainConfig::from_task_json(r#"{"targets": {"max_epochs": 5}, "net": {"hidden": [4]}}"#, "f").unwrap();
         assert_eq!((c.targets.max_epochs, c.targets.eval_episodes), (5, 120));
         assert_eq!(c.net.hidden, vec![4]);
+    }
+
+    /// Issue 13: the defaults are what meets the targets; the paper's
+    /// settings are the `paper` preset, which the given keys refine.
+    #[test]
+    fn the_paper_is_a_preset_and_the_defaults_learn() {
+        let d = TrainConfig::default();
+        assert_eq!(
+            (d.optimizer.kind, d.optimizer.learning_rate),
+            (OptimizerKind::Adam, 1e-3)
+        );
+        assert_eq!(d.net.hidden, vec![64, 64]);
+        let (p, _, _) = TrainConfig::from_task_json(r#"{"preset": "paper"}"#, "f").unwrap();
+        assert_eq!(p, TrainConfig::paper());
+        assert_eq!(
+            (p.optimizer.kind, p.optimizer.learning_rate),
+            (OptimizerKind::Sgd, 1e-4)
+        );
+        assert_eq!(p.net.hidden, vec![10, 10]);
+        // A key refines the preset, nested ones too.
+        let (p, _, _) =
+            TrainConfig::from_task_json(r#"{"preset": "paper", "optimizer": {"learning_rate": 0.01}}"#, "f").unwrap();
+        assert_eq!(
+            (p.optimizer.kind, p.optimizer.learning_rate),
+            (OptimizerKind::Sgd, 0.01)
+        );
+        assert_eq!(p.optimizer.momentum, 0.9);
+        assert!(err(r#"{"preset": "fast"}"#).starts_with("train.config_json.preset: unknown preset"));
+        assert!(err(r#"{"preset": 1}"#).starts_with("train.config_json.preset: must be a string"));
     }
 
     /// Issue 11: every count is bounded and every error names its key.

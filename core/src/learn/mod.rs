@@ -87,7 +87,7 @@ pub mod reward;
 mod train;
 mod train_loop;
 
-pub use config::{NetConfig, OptimConfig, OptimizerKind, Targets, TrainConfig};
+pub use config::{NetConfig, OptimConfig, OptimizerKind, PRESETS, Targets, TrainConfig};
 pub use model::{MODEL_FORMAT, MODEL_VERSION, ModelFile, NetworkMeta, ObjectMeta, PushPointMeta, QPolicy};
 pub use net::Mlp;
 pub use replay::{ReplayBuffer, Transition};
