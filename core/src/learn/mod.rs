@@ -1,7 +1,8 @@
 //! Learned push-point selection: the paper's Sec. 3.3 (eq. 7, 11, 12, 14)
 //! and Sec. 4.3 ("Training details"), made exact.
 //!
-//! A Q-network ([`NetConfig`], Table 2 by default: 3 → 10 → 10 → |C|, ReLU
+//! A Q-network ([`NetConfig`]: 3 → 64 → 64 → |C| by default, Table 2's
+//! 3 → 10 → 10 → |C| in the `paper` preset; ReLU
 //! on the hidden layers, a linear output) is trained off-policy in the
 //! simulator with burn (the Flex CPU backend with autodiff) and used
 //! greedily by [`QPolicy`], a [`Selector`](crate::executor::Selector).
@@ -37,8 +38,9 @@
 //! value read from the target network `w⁻` of eq. 14 (this is what curbs
 //! the max-operator's over-estimation; `double_q = false` gives the plain
 //! `max_c Q_target(s′, c)`). Huber loss with δ = 1 (eq. 14), mean over the
-//! batch; SGD with momentum 0.9 (dampening 0, as PyTorch), lr 1e-4, weight
-//! decay 1e-5 by default, Adam as an option; uniform replay; a hard target
+//! batch; Adam at lr 1e-3 by default, or (the `paper` preset, Sec. 4.3)
+//! SGD with momentum 0.9 (dampening 0, as PyTorch) at lr 1e-4; weight decay
+//! 1e-5; uniform replay; a hard target
 //! update every [`TrainConfig::target_update`] gradient steps.
 //!
 //! **Epoch**: [`TrainConfig::episodes_per_epoch`] (10) training episodes,
@@ -63,13 +65,16 @@
 //! over-estimates the policy), or at `targets.max_epochs`. The command line
 //! then reports one more evaluation on 120 fresh starts.
 //!
-//! The defaults are the paper's (Table 2's 10-10 network, SGD at 1e-4).
-//! Measured on this project's simulator (T, seed 1, 100 epochs) they learn
-//! far too slowly: greedy evaluation success 0.07 (SGD 1e-4, 10-10) and
-//! 0.86 (Adam 1e-3, 10-10). Adam at 1e-3 with a 64-64 network
-//! (`--optimizer adam --lr 1e-3 --hidden 64,64`) meets the targets in 12–27
-//! epochs on all four objects and three seeds; SGD at 1e-2 with 64-64 in 31
-//! (T, seed 1). [`NetConfig::hidden`] and [`OptimConfig`] select these.
+//! **Defaults and the paper's settings.** Measured on this project's
+//! simulator (T, seed 1, 100 epochs), the paper's settings (Table 2's 10-10
+//! network, SGD at 1e-4) learn far too slowly: greedy evaluation success
+//! 0.07 (SGD 1e-4, 10-10) and 0.86 (Adam 1e-3, 10-10). Adam at 1e-3 with a
+//! 64-64 network meets the targets in 12–27 epochs on all four objects and
+//! three seeds; SGD at 1e-2 with 64-64 in 31 (T, seed 1). So the defaults
+//! are Adam at 1e-3 and 64-64, and the paper's are the preset
+//! [`TrainConfig::paper`] (`--preset paper`, `"preset": "paper"`), kept for
+//! reproducing the paper's own setting; [`NetConfig::hidden`] and
+//! [`OptimConfig`] refine either.
 //!
 //! [`train_loop`] runs the whole of it (the epoch loop with the stopping
 //! rule, the final evaluation, the model file) for `switchpush train` and

@@ -182,7 +182,7 @@ fn fields(kind: TaskKind) -> &'static [Field] {
             "train.config_json",
             "Configuration (JSON)",
             Kind::Area,
-            "TrainConfig's keys, as --config; empty: the defaults",
+            "TrainConfig's keys, as --config; empty: the defaults (Adam 1e-3, 64-64); {\"preset\": \"paper\"}: the paper's",
         ),
     ];
     const EVALUATE: &[Field] = &[
