@@ -218,12 +218,41 @@ impl tonic::service::Interceptor for RoleGuard {
 }
 
 /// The axum middleware: client role.
+/// Whether the request names a loopback host (`127.0.0.1`, `localhost`,
+/// `[::1]`, any port), or none. An open server (no client tokens, so
+/// loopback only) answers HTTP only on those: a web page on another domain
+/// that a DNS rebinding points at 127.0.0.1 sends its own domain as
+/// `Host`, and is refused.
+pub fn loopback_host(headers: &axum::http::HeaderMap) -> bool {
+    let Some(host) = headers.get(axum::http::header::HOST) else {
+        return true;
+    };
+    let Ok(host) = host.to_str() else {
+        return false;
+    };
+    let name = if let Some(rest) = host.strip_prefix('[') {
+        rest.split(']').next().unwrap_or("")
+    } else {
+        host.rsplit_once(':').map_or(host, |(h, _)| h)
+    };
+    name.eq_ignore_ascii_case("localhost") || name.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
+}
+
 pub async fn rest_guard(
     axum::extract::State(auth): axum::extract::State<Auth>,
     req: axum::extract::Request,
     next: axum::middleware::Next,
 ) -> axum::response::Response {
     use axum::response::IntoResponse;
+    if auth.is_open(Role::Client) && !loopback_host(req.headers()) {
+        return ApiError::new(
+            Code::PermissionDenied,
+            "host",
+            "this server has no client tokens, so it answers only on a loopback host (127.0.0.1, localhost, \
+             [::1]); configure client tokens to serve other names",
+        )
+        .into_response();
+    }
     let header = req
         .headers()
         .get(axum::http::header::AUTHORIZATION)

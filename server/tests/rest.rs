@@ -842,3 +842,29 @@ async fn task_events_stream_as_server_sent_events_to_the_end() {
     assert_eq!(status, 400);
     s.stop().await;
 }
+
+/// An open server (no tokens, loopback only) answers only a loopback
+/// `Host`: a page that a DNS rebinding points at 127.0.0.1 sends its own
+/// name and is refused, naming the header.
+#[tokio::test]
+async fn an_open_server_answers_only_loopback_hosts() {
+    let s = TestServer::start(false).await;
+    let (status, _, body) = http_raw(
+        s.http,
+        "GET",
+        "/api/v1/tasks",
+        None,
+        &[("host", "evil.example:80")],
+        b"",
+    )
+    .await;
+    assert_eq!(status, 403, "{}", String::from_utf8_lossy(&body));
+    let e: Value = serde_json::from_slice(&body).unwrap();
+    assert_eq!(error_of(&e).1, "host");
+    let port = s.http.port().to_string();
+    for host in [format!("localhost:{port}"), format!("127.0.0.1:{port}")] {
+        let (status, _, _) = http_raw(s.http, "GET", "/api/v1/tasks", None, &[("host", &host)], b"").await;
+        assert_eq!(status, 200, "{host}");
+    }
+    s.stop().await;
+}

@@ -214,25 +214,6 @@ impl Dashboard {
     }
 }
 
-/// Whether the request names a loopback host (`127.0.0.1`, `localhost`,
-/// `[::1]`, any port), or none. An open dashboard (no tokens) answers only
-/// those: a page on another domain that a DNS rebinding points at
-/// 127.0.0.1 sends its own domain as `Host`, and is refused.
-fn loopback_host(headers: &HeaderMap) -> bool {
-    let Some(host) = headers.get(header::HOST) else {
-        return true;
-    };
-    let Ok(host) = host.to_str() else {
-        return false;
-    };
-    let name = if let Some(rest) = host.strip_prefix('[') {
-        rest.split(']').next().unwrap_or("")
-    } else {
-        host.rsplit_once(':').map_or(host, |(h, _)| h)
-    };
-    name.eq_ignore_ascii_case("localhost") || name.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
-}
-
 /// A cookie's value from the request's `Cookie` headers.
 fn cookie<'a>(headers: &'a HeaderMap, name: &str) -> Option<&'a str> {
     headers
@@ -271,7 +252,7 @@ fn same_site(headers: &HeaderMap) -> Result<(), &'static str> {
 /// headers that keep the pages out of frames and caches.
 async fn guard(State(d): State<Dashboard>, mut req: Request, next: axum::middleware::Next) -> Response {
     let safe = matches!(*req.method(), Method::GET | Method::HEAD);
-    if d.auth.is_open(Role::Client) && !loopback_host(req.headers()) {
+    if d.auth.is_open(Role::Client) && !crate::auth::loopback_host(req.headers()) {
         return forbidden(
             "this server has no client tokens, so its dashboard answers only on a loopback host \
              (127.0.0.1, localhost, [::1]); configure client tokens to serve other names",
@@ -551,7 +532,7 @@ mod tests {
             "LOCALHOST",
             "127.0.0.2:1",
         ] {
-            assert!(loopback_host(&headers(&[("host", ok)])), "{ok}");
+            assert!(crate::auth::loopback_host(&headers(&[("host", ok)])), "{ok}");
         }
         for bad in [
             "evil.example:8080",
@@ -559,8 +540,8 @@ mod tests {
             "[2001:db8::1]:80",
             "localhost.evil.example",
         ] {
-            assert!(!loopback_host(&headers(&[("host", bad)])), "{bad}");
+            assert!(!crate::auth::loopback_host(&headers(&[("host", bad)])), "{bad}");
         }
-        assert!(loopback_host(&headers(&[])), "HTTP/1.0 without Host");
+        assert!(crate::auth::loopback_host(&headers(&[])), "HTTP/1.0 without Host");
     }
 }
