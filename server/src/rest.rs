@@ -222,7 +222,7 @@ async fn cancel_task(State(api): State<Api>, Path(id): Path<String>) -> Res<Task
 /// Where a listing or stream of a task's events starts: after the event
 /// `Last-Event-ID` names (an event stream's reconnect), else after `since`
 /// or `after_seq` (the same; give one), else from the first.
-fn events_after(q: &HashMap<String, String>, headers: &HeaderMap) -> Result<u64, ApiError> {
+pub(crate) fn events_after(q: &HashMap<String, String>, headers: &HeaderMap) -> Result<u64, ApiError> {
     if let Some(v) = headers.get("last-event-id") {
         let v = v.to_str().unwrap_or("");
         return v.trim().parse().map_err(|_| {
@@ -367,9 +367,16 @@ async fn get_model(State(api): State<Api>, Path(id): Path<String>) -> Res<ModelV
               (status = "default", description = "Error", body = ErrorBody)))]
 async fn model_weights(State(api): State<Api>, Path(id): Path<String>) -> Result<Response, ApiError> {
     let (m, bytes) = api.model_weights(&id, "", "").await?;
-    Ok((
+    Ok(model_file_response(&m, bytes, "application/octet-stream"))
+}
+
+/// A model file as a download: its bytes as `content_type`, its sha256 as
+/// the ETag, named `{object}-{id}.json` (the REST API's and the
+/// dashboard's).
+pub(crate) fn model_file_response(m: &ModelVersion, bytes: Vec<u8>, content_type: &'static str) -> Response {
+    (
         [
-            (header::CONTENT_TYPE, "application/octet-stream".to_string()),
+            (header::CONTENT_TYPE, content_type.to_string()),
             (header::ETAG, format!("\"{}\"", m.sha256)),
             (
                 header::CONTENT_DISPOSITION,
@@ -378,7 +385,7 @@ async fn model_weights(State(api): State<Api>, Path(id): Path<String>) -> Result
         ],
         bytes,
     )
-        .into_response())
+        .into_response()
 }
 
 #[utoipa::path(post, path = "/api/v1/models/{id}/alias", tag = "models", request_body = SetAlias,

@@ -134,6 +134,16 @@ pub enum TaskState {
 }
 
 impl TaskState {
+    /// Every state but `Unspecified`, in lifecycle order.
+    pub const ALL: [TaskState; 6] = [
+        TaskState::Queued,
+        TaskState::Leased,
+        TaskState::Running,
+        TaskState::Succeeded,
+        TaskState::Failed,
+        TaskState::Cancelled,
+    ];
+
     pub fn as_db(self) -> &'static str {
         match self {
             TaskState::Unspecified => "unspecified",

@@ -11,7 +11,6 @@ use crate::error::ApiError;
 use crate::types::*;
 use axum::body::Bytes;
 use axum::extract::{Path, State};
-use axum::http::header;
 use axum::response::{IntoResponse, Redirect, Response};
 use maud::{Markup, html};
 use serde_json::Value;
@@ -197,18 +196,7 @@ pub async fn set_alias(State(d): State<Dashboard>, viewer: Viewer, Path(id): Pat
 
 pub async fn download(State(d): State<Dashboard>, viewer: Viewer, Path(id): Path<String>) -> Response {
     match d.api.model_weights(&id, "", "").await {
-        Ok((m, bytes)) => (
-            [
-                (header::CONTENT_TYPE, "application/json".to_string()),
-                (header::ETAG, format!("\"{}\"", m.sha256)),
-                (
-                    header::CONTENT_DISPOSITION,
-                    format!("attachment; filename=\"{}-{}.json\"", m.object, m.id),
-                ),
-            ],
-            bytes,
-        )
-            .into_response(),
+        Ok((m, bytes)) => crate::rest::model_file_response(&m, bytes, "application/json"),
         Err(e) => viewer.error_page("/models", &e),
     }
 }

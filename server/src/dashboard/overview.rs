@@ -11,15 +11,6 @@ use axum::extract::State;
 use axum::response::Response;
 use maud::html;
 
-const STATES: [TaskState; 6] = [
-    TaskState::Queued,
-    TaskState::Leased,
-    TaskState::Running,
-    TaskState::Succeeded,
-    TaskState::Failed,
-    TaskState::Cancelled,
-];
-
 pub async fn overview(State(d): State<Dashboard>, viewer: Viewer) -> Response {
     let now = now_ms();
     let loaded = async {
@@ -67,7 +58,7 @@ pub async fn overview(State(d): State<Dashboard>, viewer: Viewer) -> Response {
                 table.queue {
                     thead { tr { th { "State" } @for k in TaskKind::ALL { th { (kind_name(k)) } } } }
                     tbody {
-                        @for s in STATES {
+                        @for s in TaskState::ALL {
                             tr data-state=(s.as_db()) {
                                 th { a href={"/tasks?state=" (s.as_db())} { (state_badge(s)) } }
                                 @for k in TaskKind::ALL {

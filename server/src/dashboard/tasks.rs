@@ -17,16 +17,6 @@ use axum::response::{Html, IntoResponse, Redirect, Response};
 use maud::{Markup, html};
 use serde_json::{Map, Value};
 
-const STATES: &[TaskState] = &[
-    TaskState::Queued,
-    TaskState::Leased,
-    TaskState::Running,
-    TaskState::Succeeded,
-    TaskState::Failed,
-    TaskState::Cancelled,
-];
-const KINDS: &[TaskKind] = &[TaskKind::Train, TaskKind::Evaluate, TaskKind::LiveEpisode];
-
 /// The object a task works on.
 pub fn task_object(t: &Task) -> String {
     if let Some(s) = &t.train {
@@ -101,11 +91,11 @@ pub async fn list(State(d): State<Dashboard>, viewer: Viewer, axum::extract::Que
             form.filters method="get" action="/tasks" {
                 label { "State " select name="state" {
                     option value="" { "any" }
-                    @for s in STATES { option value=(state_name(*s)) selected[req.state == *s] { (state_name(*s)) } }
+                    @for s in TaskState::ALL { option value=(state_name(s)) selected[req.state == s] { (state_name(s)) } }
                 } }
                 label { "Kind " select name="kind" {
                     option value="" { "any" }
-                    @for k in KINDS { option value=(kind_name(*k)) selected[req.kind == *k] { (kind_name(*k)) } }
+                    @for k in TaskKind::ALL { option value=(kind_name(k)) selected[req.kind == k] { (kind_name(k)) } }
                 } }
                 button type="submit" { "Filter" }
             }
@@ -332,8 +322,8 @@ async fn form_page(
     let body = html! {
         h1 { "Submit a task" }
         nav.tabs {
-            @for k in KINDS {
-                a href={"/tasks/new?kind=" (kind_name(*k))} class=[(*k == kind).then_some("current")] { (kind_name(*k)) }
+            @for k in TaskKind::ALL {
+                a href={"/tasks/new?kind=" (kind_name(k))} class=[(k == kind).then_some("current")] { (kind_name(k)) }
             }
         }
         @if let Some(e) = error {
@@ -608,7 +598,8 @@ pub async fn cancel(State(d): State<Dashboard>, viewer: Viewer, Path(id): Path<S
 
 /// The task's events as server-sent events (the REST stream's, behind the
 /// dashboard's cookie).
-/// Starts after `Last-Event-ID` (a reconnect), else after `since`.
+/// Starts where the REST stream would: after `Last-Event-ID` (a
+/// reconnect), else after `since`.
 pub async fn events(
     State(d): State<Dashboard>,
     viewer: Viewer,
@@ -616,12 +607,10 @@ pub async fn events(
     headers: HeaderMap,
     axum::extract::Query(q): PageQuery,
 ) -> Response {
-    let after = headers
-        .get("last-event-id")
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.trim().parse().ok())
-        .or_else(|| q.get("since").and_then(|v| v.parse().ok()))
-        .unwrap_or(0);
+    let after = match crate::rest::events_after(&q, &headers) {
+        Ok(a) => a,
+        Err(e) => return viewer.error_page("/tasks", &e),
+    };
     match d.api.watch_task(&id, after, d.shutdown.clone()).await {
         Ok(rx) => crate::rest::event_stream(rx),
         Err(e) => viewer.error_page("/tasks", &e),
