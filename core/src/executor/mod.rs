@@ -258,7 +258,7 @@ impl Executor {
 
     /// Whether a settled estimate is success: at rest, and within the
     /// tolerances by twice its standard error.
-    fn settled_at_goal(&self, s: &Settled, goal: &Pose) -> bool {
+    pub(crate) fn settled_at_goal(&self, s: &Settled, goal: &Pose) -> bool {
         let [sp, sa] = s.standard_error;
         s.settled && self.at_goal_within(&s.pose, goal, [2.0 * sp, 2.0 * sa])
     }

@@ -85,6 +85,7 @@
 //! replay buffer, RNG, counters, metrics).
 
 mod config;
+pub mod ddpg;
 mod model;
 mod net;
 mod replay;

@@ -145,6 +145,29 @@ impl Mlp {
         Ok(Mlp { layers })
     }
 
+    /// The soft target update `self ← τ · other + (1 − τ) · self` (DDPG's
+    /// target networks); `other` must have the same sizes.
+    pub(crate) fn blend(&mut self, other: &Mlp, tau: f32) -> Result<(), LearnError> {
+        if self.sizes() != other.sizes() {
+            return Err(LearnError::Network(format!(
+                "blending networks of sizes {:?} and {:?}",
+                self.sizes(),
+                other.sizes()
+            )));
+        }
+        for (a, b) in self.layers.iter_mut().zip(&other.layers) {
+            for (x, y) in a
+                .weight
+                .iter_mut()
+                .chain(a.bias.iter_mut())
+                .zip(b.weight.iter().chain(&b.bias))
+            {
+                *x = tau * y + (1.0 - tau) * *x;
+            }
+        }
+        Ok(())
+    }
+
     /// The burn twin of this network on `device`.
     pub(crate) fn to_burn(&self, device: &Device) -> QNet {
         let layers = self

@@ -110,6 +110,13 @@ pub struct Progress {
     pub targets_met_epoch: Option<usize>,
     pub last_screen: Option<PolicyEval>,
     pub last_eval: Option<PolicyEval>,
+    /// The epoch whose network did best on a held-out evaluation (the full
+    /// one counting over a screen of the same rate), and its success: the
+    /// network a run stopped at its cap keeps ([`Trainer::keep_best`]).
+    #[serde(default)]
+    pub best_epoch: Option<usize>,
+    #[serde(default)]
+    pub best_success: Option<f64>,
 }
 
 /// What a model file records about training.
@@ -216,6 +223,8 @@ pub struct Trainer {
     episodes: u64,
     metrics: Vec<EpochMetrics>,
     progress: Progress,
+    /// The weights of `progress.best_epoch`.
+    best: Option<Mlp>,
     /// Raised from elsewhere (a worker's cancel) to stop at the next
     /// episode of any phase: training, the held-out checks, the final
     /// evaluation.
@@ -254,6 +263,9 @@ struct CheckpointBody {
     replay: String,
     metrics: Vec<EpochMetrics>,
     progress: Progress,
+    /// Little-endian f32 weights (hex) of the best network so far, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    best: Option<String>,
 }
 
 impl Trainer {
@@ -293,6 +305,7 @@ impl Trainer {
             episodes: 0,
             metrics: Vec::new(),
             progress: Progress::default(),
+            best: None,
             cancel: None,
         })
     }
@@ -575,6 +588,7 @@ impl Trainer {
                 )?;
                 screen = Some(s);
                 self.progress.last_screen = Some(s);
+                self.note_best(&s, false)?;
                 pass(&s, t.eval_success)
             } else {
                 true
@@ -587,6 +601,7 @@ impl Trainer {
                 )?;
                 full = Some(e);
                 self.progress.last_eval = Some(e);
+                self.note_best(&e, true)?;
                 if pass(&e, t.stop_success) {
                     self.progress.targets_met_epoch = Some(self.epoch);
                 }
@@ -623,6 +638,40 @@ impl Trainer {
     /// Whether the stopping rule's targets have been met.
     pub fn targets_met(&self) -> bool {
         self.progress.targets_met_epoch.is_some()
+    }
+
+    /// Keeps the current network as the best when a held-out evaluation
+    /// beats the best so far (a full evaluation ties a screen of the same
+    /// rate: it saw more starts).
+    fn note_best(&mut self, e: &PolicyEval, full: bool) -> Result<(), LearnError> {
+        let better = match self.progress.best_success {
+            None => true,
+            Some(b) => e.success_rate > b || (full && e.success_rate >= b),
+        };
+        if better {
+            self.progress.best_success = Some(e.success_rate);
+            self.progress.best_epoch = Some(self.epoch);
+            self.best = Some(self.online_weights()?);
+        }
+        Ok(())
+    }
+
+    /// At the end of a run that did not meet its targets: makes the network
+    /// of the best held-out evaluation (if any, and if it is not the
+    /// current one) the one evaluated and written, and returns its epoch.
+    /// Nothing trains after this; a checkpoint written before it resumes
+    /// the run as it was.
+    pub fn keep_best(&mut self) -> Option<usize> {
+        let (Some(best), Some(epoch)) = (&self.best, self.progress.best_epoch) else {
+            return None;
+        };
+        if epoch == self.epoch {
+            return None;
+        }
+        self.online = Some(best.to_burn(&self.device));
+        self.acting = best.clone();
+        self.acting_fresh = true;
+        Some(epoch)
     }
 
     /// Greedy evaluation of the current policy over `episodes` starts of
@@ -768,6 +817,7 @@ impl Trainer {
             replay: hex::encode(self.replay.to_bytes()),
             metrics: self.metrics.clone(),
             progress: self.progress,
+            best: self.best.as_ref().map(|b| hex::encode(b.to_bytes())),
         };
         let json = serde_json::to_string(&body).map_err(|e| net_err("serialising the checkpoint", e))?;
         let text = format!("{CHECKPOINT_FORMAT} {}\n{json}", sha256_hex(json.as_bytes()));
@@ -835,6 +885,10 @@ impl Trainer {
             .from_bytes(Bytes::from_bytes_vec(unhex("optimizer", &b.optimizer)?))
             .map_err(|e| fmt(format!("optimizer: {e}")))?;
         t.target = Mlp::from_bytes(&b.layer_sizes, &unhex("target", &b.target)?)?;
+        t.best = match &b.best {
+            Some(h) => Some(Mlp::from_bytes(&b.layer_sizes, &unhex("best", h)?)?),
+            None => None,
+        };
         t.acting = Mlp::from_burn(t.online())?;
         t.acting_fresh = true;
         let actions = t.exec.object().push_points().len();

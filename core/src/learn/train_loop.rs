@@ -59,6 +59,10 @@ pub struct LoopOutcome {
     pub model: ModelFile,
     /// Trained to the targets (no fixed epoch count) and they were met.
     pub targets_met: bool,
+    /// The cap stopped the run and the model is the network of this
+    /// earlier epoch, the best on a held-out evaluation (`None`: the last
+    /// epoch's).
+    pub kept_epoch: Option<usize>,
 }
 
 /// How a run ended.
@@ -89,6 +93,12 @@ pub fn train_loop<H: LoopHooks>(trainer: &mut Trainer, plan: &LoopPlan, hooks: &
         return Ok(LoopEnd::Cancelled);
     }
     hooks.epochs_finished(trainer)?;
+    // A run to the targets that the cap stopped keeps its best network.
+    let kept_epoch = if fixed || trainer.targets_met() {
+        None
+    } else {
+        trainer.keep_best()
+    };
     let final_eval = if plan.eval_episodes > 0 {
         match trainer.final_evaluation(plan.eval_episodes, plan.eval_seed) {
             Err(LearnError::Cancelled) => return Ok(LoopEnd::Cancelled),
@@ -102,6 +112,7 @@ pub fn train_loop<H: LoopHooks>(trainer: &mut Trainer, plan: &LoopPlan, hooks: &
         final_eval,
         model,
         targets_met: !fixed && trainer.targets_met(),
+        kept_epoch,
     })))
 }
 
@@ -229,6 +240,68 @@ mod tests {
         let mut t = small();
         t.set_cancel(Arc::new(AtomicBool::new(true)));
         assert!(matches!(t.train_epoch(true), Err(LearnError::Cancelled)));
+    }
+
+    /// A run the cap stops keeps the network of its best held-out
+    /// evaluation, not its last one.
+    #[test]
+    fn a_run_stopped_at_the_cap_keeps_its_best_network() {
+        struct Weights(Vec<String>);
+        impl LoopHooks for Weights {
+            type Error = LearnError;
+            fn epoch_done(&mut self, t: &Trainer, _: &EpochMetrics) -> Result<(), LearnError> {
+                self.0
+                    .push(super::super::model::sha256_hex(&t.online_weights()?.to_bytes()));
+                Ok(())
+            }
+        }
+        let mut t = small();
+        // Every epoch is evaluated (a trigger of 0) and none can pass: two
+        // decisions cannot bring the object within 2 mm and 0.5°, and the
+        // screen must succeed every time. So the cap ends the run.
+        let mut c = t.config().clone();
+        c.targets.train_success = 0.0;
+        c.targets.eval_success = 1.0;
+        c.targets.stop_success = 1.0;
+        c.targets.screen_episodes = 4;
+        c.targets.eval_episodes = 4;
+        let exec = ExecConfig {
+            max_decisions: 2,
+            goal_position: 0.002,
+            goal_angle: 0.5f64.to_radians(),
+            ..ExecConfig::default()
+        };
+        t = Trainer::new(Object::builtin("T").unwrap(), exec, c, 5).unwrap();
+        let plan = LoopPlan {
+            epochs: None,
+            max_epochs: Some(4),
+            eval_episodes: 0,
+            eval_seed: 7,
+        };
+        let mut hooks = Weights(Vec::new());
+        let LoopEnd::Finished(out) = train_loop(&mut t, &plan, &mut hooks).unwrap() else {
+            panic!("not cancelled")
+        };
+        assert!(!out.targets_met);
+        let p = t.progress();
+        let best = p.best_epoch.expect("held-out evaluations ran");
+        let rates: Vec<f64> = t
+            .metrics()
+            .iter()
+            .flat_map(|m| m.screen.iter().chain(m.eval.iter()).map(|e| e.success_rate))
+            .collect();
+        assert!(!rates.is_empty());
+        assert!(rates.iter().all(|&r| r <= p.best_success.unwrap()), "{rates:?} {p:?}");
+        assert_eq!(out.kept_epoch, (best != 4).then_some(best));
+        assert_eq!(
+            out.model.weights_sha256,
+            hooks.0[best - 1],
+            "the model is epoch {best}'s network"
+        );
+        // Every screen scored 0: the first stays the best, and the model is
+        // not the last epoch's network.
+        assert_eq!((best, p.best_success), (1, Some(0.0)));
+        assert_ne!(hooks.0[0], hooks.0[3]);
     }
 
     #[test]

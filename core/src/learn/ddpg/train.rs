@@ -1,0 +1,717 @@
+//! The DDPG-HER trainer: cycles of parallel exploratory rollouts, HER
+//! minibatch updates of the critic and the actor (burn, Flex CPU backend
+//! with autodiff), soft target updates, a greedy test after every epoch,
+//! and the same stopping rule and final evaluation as the DQN's.
+
+use super::super::model::ObjectMeta;
+use super::super::net::{Mlp, QNet, to_vec};
+use super::super::train::{EvalRecord, PolicyEval};
+use super::super::{LearnError, Targets, bad};
+use super::env::{self, ACTIONS, Actor, HerStep, OBS};
+use super::her::{HerBuffer, HerEpisode};
+use super::model::{DdpgModelFile, DdpgPolicy};
+use super::{DdpgConfig, NoiseKind};
+use crate::eval::{self, EvalConfig};
+use crate::executor::{Episode, ExecConfig, Executor};
+use crate::geometry::Pose;
+use crate::object::Object;
+use crate::sim::Simulator;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+use nalgebra::Point2;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// One epoch's metrics (the `--log` JSON lines of `train --method ddpg-her`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DdpgEpochMetrics {
+    /// 1-based.
+    pub epoch: usize,
+    /// Exploratory training episodes and their successes.
+    pub episodes: usize,
+    pub successes: usize,
+    pub train_success: f64,
+    pub out_of_workspace: usize,
+    pub mean_steps: f64,
+    /// Greedy test episodes on fresh starts after the epoch, and their
+    /// success rate (`None` with `test_episodes = 0`).
+    pub test_episodes: usize,
+    pub test_success: Option<f64>,
+    /// Mean losses of the epoch's updates (`None` before the first).
+    pub critic_loss: Option<f64>,
+    pub actor_loss: Option<f64>,
+    /// Mean Q(s, π(s)) over the epoch's minibatches.
+    pub mean_q: Option<f64>,
+    /// Cumulative counts.
+    pub env_steps: u64,
+    pub updates: u64,
+    pub replay: usize,
+    /// The stopping rule's held-out screen and full evaluation after this
+    /// epoch, if run.
+    pub screen: Option<PolicyEval>,
+    pub eval: Option<PolicyEval>,
+    /// Wall time (s): the epoch, its rollouts, its updates, its test and
+    /// held-out evaluations; and since the run began. Not part of the
+    /// deterministic state.
+    pub wall_s: f64,
+    pub rollout_s: f64,
+    pub update_s: f64,
+    pub test_s: f64,
+    pub eval_s: f64,
+    pub total_wall_s: f64,
+}
+
+/// Where a run stands against the targets, and the best model so far.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct DdpgProgress {
+    /// First epoch whose greedy test success reached `targets.train_success`.
+    pub test_target_epoch: Option<usize>,
+    pub targets_met_epoch: Option<usize>,
+    pub last_screen: Option<PolicyEval>,
+    pub last_eval: Option<PolicyEval>,
+    /// The epoch whose actor did best on a held-out evaluation (the full
+    /// one counting over the screen), and its success rate: the model a
+    /// run stopped at its cap keeps.
+    pub best_epoch: Option<usize>,
+    pub best_success: Option<f64>,
+}
+
+/// What a DDPG-HER model file records about training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DdpgMetrics {
+    pub epochs: usize,
+    pub episodes: u64,
+    pub env_steps: u64,
+    pub updates: u64,
+    pub progress: DdpgProgress,
+    pub wall_s: f64,
+    pub final_eval: Option<EvalRecord>,
+    pub per_epoch: Vec<DdpgEpochMetrics>,
+}
+
+fn adam() -> ModuleOptimizer {
+    AdamConfig::new().with_epsilon(1e-8).init()
+}
+
+/// Runs `f` on every job, on `threads` threads, the results in job order
+/// (so they do not depend on the thread count).
+pub fn parallel_map<J: Sync, R: Send>(jobs: &[J], threads: usize, f: impl Fn(&J) -> R + Sync) -> Vec<R> {
+    let threads = threads.clamp(1, jobs.len().max(1));
+    if threads == 1 {
+        return jobs.iter().map(&f).collect();
+    }
+    let mut out: Vec<Option<R>> = (0..jobs.len()).map(|_| None).collect();
+    std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|k| {
+                let f = &f;
+                s.spawn(move || {
+                    jobs.iter()
+                        .enumerate()
+                        .skip(k)
+                        .step_by(threads)
+                        .map(|(i, j)| (i, f(j)))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        for h in handles {
+            // A rollout thread only panics on a bug; re-raise it here.
+            for (i, r) in h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)) {
+                out[i] = Some(r);
+            }
+        }
+    });
+    out.into_iter().flatten().collect()
+}
+
+/// The actor as a policy: `tanh(actor(obs))`, plus exploration when
+/// training (Gaussian or OU noise, clipped, and uniformly random actions
+/// with probability `random_eps`), from the episode's own RNG.
+struct Explorer<'a> {
+    actor: &'a Mlp,
+    config: &'a DdpgConfig,
+    rng: ChaCha8Rng,
+    ou: [f64; ACTIONS],
+    explore: bool,
+}
+
+impl Actor for Explorer<'_> {
+    fn act(&mut self, obs: &[f32; OBS]) -> [f32; ACTIONS] {
+        let mut a = act(self.actor, obs);
+        if !self.explore {
+            return a;
+        }
+        if self.rng.random::<f64>() < self.config.random_eps {
+            return [0; ACTIONS].map(|_| self.rng.random_range(-1.0f32..=1.0));
+        }
+        for (i, v) in a.iter_mut().enumerate() {
+            let z: f64 = StandardNormal.sample(&mut self.rng);
+            let n = match self.config.noise {
+                NoiseKind::Gaussian { sigma } => sigma * z,
+                NoiseKind::OrnsteinUhlenbeck { theta, sigma } => {
+                    self.ou[i] += -theta * self.ou[i] + sigma * z;
+                    self.ou[i]
+                }
+            };
+            *v = (*v + n as f32).clamp(-1.0, 1.0);
+        }
+        a
+    }
+}
+
+/// The deterministic action: `tanh` of the actor's output.
+pub(crate) fn act(actor: &Mlp, obs: &[f32; OBS]) -> [f32; ACTIONS] {
+    let out = actor.forward(obs);
+    [0, 1].map(|i| out.get(i).copied().unwrap_or(0.0).tanh())
+}
+
+/// One simulated episode from `start` (simulator seed `seed`), as
+/// [`env::run_episode`] runs it, with the steps HER stores.
+pub(crate) fn simulate(
+    exec: &Executor,
+    config: &DdpgConfig,
+    actor: &Mlp,
+    start: Pose,
+    goal: Pose,
+    seed: u64,
+    explore: bool,
+) -> Result<(Episode, HerEpisode), LearnError> {
+    let mut sim = Simulator::new(exec.object(), exec.config().sim, seed).map_err(|e| LearnError::Exec(e.into()))?;
+    sim.reset(start, Point2::new(1e3, 1e3))
+        .map_err(|e| LearnError::Exec(e.into()))?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(22);
+    let mut explorer = Explorer {
+        actor,
+        config,
+        rng,
+        ou: [0.0; ACTIONS],
+        explore,
+    };
+    let mut her = HerEpisode {
+        goal,
+        poses: Vec::new(),
+        pushers: Vec::new(),
+        actions: Vec::new(),
+        out_of_workspace: false,
+    };
+    let mut steps: Vec<HerStep> = Vec::new();
+    let (episode, _) = env::run_episode_observed(
+        exec,
+        config,
+        &mut explorer,
+        sim,
+        goal,
+        env::start_point(exec, seed),
+        false,
+        &mut |s| steps.push(s),
+    )?;
+    for s in &steps {
+        her.poses.push(s.pose);
+        her.pushers.push(s.pusher);
+        if let Some(a) = s.action {
+            her.actions.push(a);
+        }
+    }
+    // The last state has no action; a state seen twice (a settle that
+    // missed) keeps one copy per action.
+    her.out_of_workspace = episode.end == crate::executor::EpisodeEnd::OutOfWorkspace;
+    if her.poses.len() != her.actions.len() + 1 {
+        her.poses.truncate(her.actions.len() + 1);
+        her.pushers.truncate(her.actions.len() + 1);
+    }
+    Ok((episode, her))
+}
+
+/// Trains a DDPG-HER actor and critic for one object.
+pub struct DdpgTrainer {
+    exec: Executor,
+    config: DdpgConfig,
+    targets: Targets,
+    seed: u64,
+    device: Device,
+    plain: Device,
+    actor: Option<QNet>,
+    critic: Option<QNet>,
+    actor_opt: ModuleOptimizer,
+    critic_opt: ModuleOptimizer,
+    /// The online actor's weights for acting (refreshed after each cycle).
+    acting: Mlp,
+    actor_target: Mlp,
+    critic_target: Mlp,
+    actor_target_net: QNet,
+    critic_target_net: QNet,
+    best: Option<Mlp>,
+    buffer: HerBuffer,
+    rng: ChaCha8Rng,
+    epoch: usize,
+    updates: u64,
+    env_steps: u64,
+    episodes: u64,
+    metrics: Vec<DdpgEpochMetrics>,
+    progress: DdpgProgress,
+    cancel: Option<Arc<AtomicBool>>,
+}
+
+impl DdpgTrainer {
+    /// The default targets of DDPG-HER training: the 0.9 on
+    /// held-out starts (the DQN's are 0.95 and 0.975), the same counts.
+    pub fn default_targets() -> Targets {
+        Targets {
+            eval_success: 0.9,
+            stop_success: 0.9,
+            ..Targets::default()
+        }
+    }
+
+    /// A fresh run: weights from `seed`.
+    pub fn new(
+        object: Object,
+        exec: ExecConfig,
+        config: DdpgConfig,
+        targets: Targets,
+        seed: u64,
+    ) -> Result<DdpgTrainer, LearnError> {
+        config.validate()?;
+        if object.push_points().is_empty() {
+            return Err(bad("object.push_points", "the object has no push points"));
+        }
+        let exec = Executor::new(object, exec)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let sizes = |inputs: usize, outputs: usize| {
+            let mut s = vec![inputs];
+            s.extend(&config.hidden);
+            s.push(outputs);
+            s
+        };
+        let actor = Mlp::init(&sizes(OBS, ACTIONS), &mut rng);
+        let critic = Mlp::init(&sizes(OBS + ACTIONS, 1), &mut rng);
+        let device = Device::flex().autodiff();
+        let plain = Device::flex();
+        Ok(DdpgTrainer {
+            actor: Some(actor.to_burn(&device)),
+            critic: Some(critic.to_burn(&device)),
+            actor_target_net: actor.to_burn(&plain),
+            critic_target_net: critic.to_burn(&plain),
+            actor_opt: adam(),
+            critic_opt: adam(),
+            acting: actor.clone(),
+            actor_target: actor,
+            critic_target: critic,
+            best: None,
+            buffer: HerBuffer::new(config.replay_capacity),
+            exec,
+            config,
+            targets,
+            seed,
+            device,
+            plain,
+            rng,
+            epoch: 0,
+            updates: 0,
+            env_steps: 0,
+            episodes: 0,
+            metrics: Vec::new(),
+            progress: DdpgProgress::default(),
+            cancel: None,
+        })
+    }
+
+    pub fn executor(&self) -> &Executor {
+        &self.exec
+    }
+
+    pub fn config(&self) -> &DdpgConfig {
+        &self.config
+    }
+
+    pub fn targets(&self) -> &Targets {
+        &self.targets
+    }
+
+    pub fn epoch(&self) -> usize {
+        self.epoch
+    }
+
+    pub fn metrics(&self) -> &[DdpgEpochMetrics] {
+        &self.metrics
+    }
+
+    pub fn progress(&self) -> &DdpgProgress {
+        &self.progress
+    }
+
+    /// Whether the stopping rule's targets have been met.
+    pub fn targets_met(&self) -> bool {
+        self.progress.targets_met_epoch.is_some()
+    }
+
+    /// Stops the run at its next episode when the flag is raised.
+    pub fn set_cancel(&mut self, flag: Arc<AtomicBool>) {
+        self.cancel = Some(flag);
+    }
+
+    fn check_cancel(&self) -> Result<(), LearnError> {
+        match &self.cancel {
+            Some(f) if f.load(Ordering::SeqCst) => Err(LearnError::Cancelled),
+            _ => Ok(()),
+        }
+    }
+
+    fn goal(&self) -> Pose {
+        Pose::default()
+    }
+
+    /// The current actor as a policy.
+    pub fn policy(&self) -> DdpgPolicy {
+        DdpgPolicy::from_parts(self.acting.clone(), self.config.clone())
+    }
+
+    /// One gradient update of the critic, then of the actor; returns the
+    /// critic loss, the actor loss and the mean Q(s, π(s)).
+    fn update(&mut self) -> Result<(f32, f32, f32), LearnError> {
+        let n = self.config.batch_size;
+        let ws = self.exec.config().sim.workspace;
+        let b = self.buffer.sample(n, self.config.her_k, &self.exec, &ws, &mut self.rng);
+        if b.rewards.len() != n {
+            return Err(LearnError::Network("sampled an empty replay buffer".into()));
+        }
+        let gamma = self.config.gamma as f32;
+        let floor = -1.0 / (1.0 - gamma);
+        // y = r + γ Q⁻(s′, π⁻(s′)), clipped to the values a −1/0 reward
+        // can have; a step off the table is worth failing for ever.
+        let next = Tensor::<2>::from_data(TensorData::new(b.next_obs, [n, OBS]), &self.plain);
+        let a_next = self.actor_target_net.forward(next.clone()).tanh();
+        let q_next = to_vec(
+            self.critic_target_net
+                .forward(Tensor::cat(vec![next, a_next], 1))
+                .into_data(),
+        )?;
+        let y: Vec<f32> = (0..n)
+            .map(|i| {
+                if b.terminal[i] {
+                    floor
+                } else {
+                    (b.rewards[i] + gamma * q_next[i]).clamp(floor, 0.0)
+                }
+            })
+            .collect();
+        let obs = Tensor::<2>::from_data(TensorData::new(b.obs, [n, OBS]), &self.device);
+        let actions = Tensor::<2>::from_data(TensorData::new(b.actions, [n, ACTIONS]), &self.device);
+        let y = Tensor::<2>::from_data(TensorData::new(y, [n, 1]), &self.device);
+        let critic = self.critic.take().expect("critic present");
+        let q = critic.forward(Tensor::cat(vec![obs.clone(), actions], 1));
+        let critic_loss = (q - y).square().mean();
+        let critic_value = critic_loss.clone().detach().into_scalar::<f32>();
+        let grads = GradientsParams::from_grads(critic_loss.backward(), &critic);
+        let critic = self.critic_opt.step(self.config.critic_lr, critic, grads);
+        // The actor ascends Q(s, π(s)) with an L2 penalty on its actions;
+        // only its own parameters step.
+        let actor = self.actor.take().expect("actor present");
+        let pi = actor.forward(obs.clone()).tanh();
+        let q_pi = critic.forward(Tensor::cat(vec![obs, pi.clone()], 1)).mean();
+        let mean_q = q_pi.clone().detach().into_scalar::<f32>();
+        let actor_loss = q_pi.neg() + pi.square().mean().mul_scalar(self.config.action_l2);
+        let actor_value = actor_loss.clone().detach().into_scalar::<f32>();
+        let grads = GradientsParams::from_grads(actor_loss.backward(), &actor);
+        let actor = self.actor_opt.step(self.config.actor_lr, actor, grads);
+        self.critic = Some(critic);
+        self.actor = Some(actor);
+        self.updates += 1;
+        if !(critic_value.is_finite() && actor_value.is_finite()) {
+            return Err(LearnError::Network(format!(
+                "the losses diverged (critic {critic_value}, actor {actor_value}) at update {}: lower the learning rates",
+                self.updates
+            )));
+        }
+        Ok((critic_value, actor_value, mean_q))
+    }
+
+    /// The soft target update, and fresh acting weights.
+    fn sync(&mut self) -> Result<(), LearnError> {
+        let actor = Mlp::from_burn(self.actor.as_ref().expect("actor present"))?;
+        let critic = Mlp::from_burn(self.critic.as_ref().expect("critic present"))?;
+        let tau = self.config.tau as f32;
+        self.actor_target.blend(&actor, tau)?;
+        self.critic_target.blend(&critic, tau)?;
+        self.actor_target_net = self.actor_target.to_burn(&self.plain);
+        self.critic_target_net = self.critic_target.to_burn(&self.plain);
+        self.acting = actor;
+        Ok(())
+    }
+
+    /// `n` episodes of the current actor from fresh starts drawn from the
+    /// trainer's RNG, in parallel.
+    fn rollouts(&mut self, n: usize, explore: bool) -> Result<Vec<(Episode, HerEpisode)>, LearnError> {
+        let goal = self.goal();
+        let mut jobs = Vec::with_capacity(n);
+        for _ in 0..n {
+            let start = eval::draw_start(&self.exec, self.config.start_margin, &mut self.rng)?;
+            jobs.push((start, self.rng.random::<u64>()));
+        }
+        let (exec, config, actor) = (&self.exec, &self.config, &self.acting);
+        parallel_map(&jobs, self.config.rollout_threads, |&(start, seed)| {
+            simulate(exec, config, actor, start, goal, seed, explore)
+        })
+        .into_iter()
+        .collect()
+    }
+
+    /// Runs one epoch: `cycles_per_epoch` cycles of rollouts, updates and a
+    /// soft target update; then the greedy test; then, once the test
+    /// success has reached `targets.train_success` and `check_targets` is
+    /// set, the held-out evaluations of the stopping rule.
+    pub fn train_epoch(&mut self, check_targets: bool) -> Result<DdpgEpochMetrics, LearnError> {
+        let wall = Instant::now();
+        let (mut rollout_s, mut update_s) = (0.0, 0.0);
+        let (mut episodes, mut successes, mut oow, mut steps) = (0usize, 0usize, 0usize, 0usize);
+        let (mut closs, mut aloss, mut qsum, mut nloss) = (0.0f64, 0.0f64, 0.0f64, 0usize);
+        for _ in 0..self.config.cycles_per_epoch {
+            self.check_cancel()?;
+            let t0 = Instant::now();
+            for (e, her) in self.rollouts(self.config.rollouts_per_cycle, true)? {
+                episodes += 1;
+                successes += e.success as usize;
+                oow += (e.end == crate::executor::EpisodeEnd::OutOfWorkspace) as usize;
+                steps += her.len();
+                self.env_steps += her.len() as u64;
+                self.buffer.push(her);
+            }
+            self.episodes += self.config.rollouts_per_cycle as u64;
+            rollout_s += t0.elapsed().as_secs_f64();
+            let t1 = Instant::now();
+            if self.buffer.len() >= self.config.batch_size.min(1000) {
+                for _ in 0..self.config.updates_per_cycle {
+                    let (c, a, q) = self.update()?;
+                    closs += c as f64;
+                    aloss += a as f64;
+                    qsum += q as f64;
+                    nloss += 1;
+                }
+            }
+            self.sync()?;
+            update_s += t1.elapsed().as_secs_f64();
+        }
+        self.epoch += 1;
+        let t2 = Instant::now();
+        let test_success = if self.config.test_episodes > 0 {
+            let n = self.config.test_episodes;
+            let ok = self.rollouts(n, false)?.iter().filter(|(e, _)| e.success).count();
+            Some(ok as f64 / n as f64)
+        } else {
+            None
+        };
+        let test_s = t2.elapsed().as_secs_f64();
+        if self.progress.test_target_epoch.is_none() && test_success.is_some_and(|s| s >= self.targets.train_success) {
+            self.progress.test_target_epoch = Some(self.epoch);
+        }
+        let t3 = Instant::now();
+        let (mut screen, mut full) = (None, None);
+        if check_targets && self.progress.test_target_epoch.is_some() && !self.targets_met() {
+            let t = self.targets;
+            let allowed = |rate: f64, k: usize| ((1.0 - rate) * k as f64 + 1e-9).floor() as usize;
+            let pass = |e: &PolicyEval, rate: f64| !e.aborted && e.success_rate >= rate;
+            let screened = if t.screen_episodes > 0 {
+                let s = self.evaluate_policy(
+                    t.screen_episodes,
+                    self.seed.wrapping_add(t.eval_seed_offset),
+                    Some(allowed(t.eval_success, t.screen_episodes)),
+                )?;
+                screen = Some(s);
+                self.progress.last_screen = Some(s);
+                self.note_best(&s, false);
+                pass(&s, t.eval_success)
+            } else {
+                true
+            };
+            if screened {
+                let e = self.evaluate_policy(
+                    t.eval_episodes,
+                    self.seed.wrapping_add(t.eval_seed_offset.wrapping_mul(2)),
+                    Some(allowed(t.stop_success, t.eval_episodes)),
+                )?;
+                full = Some(e);
+                self.progress.last_eval = Some(e);
+                self.note_best(&e, true);
+                if pass(&e, t.stop_success) {
+                    self.progress.targets_met_epoch = Some(self.epoch);
+                }
+            }
+        }
+        let eval_s = t3.elapsed().as_secs_f64();
+        let wall_s = wall.elapsed().as_secs_f64();
+        let mean = |s: f64| (nloss > 0).then(|| s / nloss as f64);
+        let m = DdpgEpochMetrics {
+            epoch: self.epoch,
+            episodes,
+            successes,
+            train_success: successes as f64 / episodes.max(1) as f64,
+            out_of_workspace: oow,
+            mean_steps: steps as f64 / episodes.max(1) as f64,
+            test_episodes: self.config.test_episodes,
+            test_success,
+            critic_loss: mean(closs),
+            actor_loss: mean(aloss),
+            mean_q: mean(qsum),
+            env_steps: self.env_steps,
+            updates: self.updates,
+            replay: self.buffer.len(),
+            screen,
+            eval: full,
+            wall_s,
+            rollout_s,
+            update_s,
+            test_s,
+            eval_s,
+            total_wall_s: self.metrics.last().map_or(0.0, |m| m.total_wall_s) + wall_s,
+        };
+        self.metrics.push(m.clone());
+        Ok(m)
+    }
+
+    /// Keeps the current actor as the best when a held-out evaluation beats
+    /// the best so far (a full one ties a screen of the same rate: it saw
+    /// more starts).
+    fn note_best(&mut self, e: &PolicyEval, full: bool) {
+        let better = match self.progress.best_success {
+            None => true,
+            Some(b) => e.success_rate > b || (full && e.success_rate >= b),
+        };
+        if better {
+            self.progress.best_success = Some(e.success_rate);
+            self.progress.best_epoch = Some(self.epoch);
+            self.best = Some(self.acting.clone());
+        }
+    }
+
+    /// Greedy evaluation of the current actor on `eval::starts` with
+    /// `seed` (the DQN's held-out starts for the same seed), stopping once
+    /// failures exceed `max_failures`.
+    pub fn evaluate_policy(
+        &self,
+        episodes: usize,
+        seed: u64,
+        max_failures: Option<usize>,
+    ) -> Result<PolicyEval, LearnError> {
+        let config = EvalConfig {
+            episodes,
+            seed,
+            goal: self.goal(),
+            start_margin: self.config.start_margin,
+        };
+        let starts = eval::starts(&self.exec, &config)?;
+        let (mut run, mut ok, mut failures, mut steps, mut aborted) = (0, 0, 0, 0, false);
+        // In chunks of the thread count, so an early stop wastes little.
+        for chunk in starts.chunks(self.config.rollout_threads.max(1)) {
+            self.check_cancel()?;
+            let done = parallel_map(chunk, self.config.rollout_threads, |&(start, s)| {
+                simulate(&self.exec, &self.config, &self.acting, start, config.goal, s, false)
+            });
+            for r in done {
+                let (e, _) = r?;
+                run += 1;
+                steps += e.control_steps;
+                if e.success {
+                    ok += 1;
+                } else {
+                    failures += 1;
+                }
+            }
+            if max_failures.is_some_and(|m| failures > m) {
+                aborted = true;
+                break;
+            }
+        }
+        Ok(PolicyEval {
+            seed,
+            planned: episodes,
+            episodes: run,
+            successes: ok,
+            success_rate: ok as f64 / episodes.max(1) as f64,
+            aborted,
+            mean_decisions: steps as f64 / run.max(1) as f64,
+        })
+    }
+
+    /// The model a run ending now keeps: the current actor when the
+    /// targets were met or no held-out evaluation ran, else the best one
+    /// seen, and which epoch that was.
+    fn kept(&self) -> (Mlp, usize) {
+        match (&self.best, self.progress.best_epoch) {
+            (Some(b), Some(epoch)) if !self.targets_met() => (b.clone(), epoch),
+            _ => (self.acting.clone(), self.epoch),
+        }
+    }
+
+    /// The epoch whose actor [`model_file`](Self::model_file) writes.
+    pub fn kept_epoch(&self) -> usize {
+        self.kept().1
+    }
+
+    /// The full evaluation (120 episodes, `eval::evaluate`'s numbers) of the
+    /// model this run keeps.
+    pub fn final_evaluation(&self, episodes: usize, seed: u64) -> Result<EvalRecord, LearnError> {
+        let (actor, _) = self.kept();
+        let config = EvalConfig {
+            episodes,
+            seed,
+            goal: self.goal(),
+            start_margin: self.config.start_margin,
+        };
+        let starts = eval::starts(&self.exec, &config)?;
+        self.check_cancel()?;
+        let done = parallel_map(&starts, self.config.rollout_threads, |&(start, s)| {
+            simulate(&self.exec, &self.config, &actor, start, config.goal, s, false).map(|(e, _)| e)
+        });
+        let mut out = Vec::with_capacity(starts.len());
+        for (r, &(start, s)) in done.into_iter().zip(&starts) {
+            out.push(eval::EvalEpisode::of(start, s, &r?));
+        }
+        let s = eval::summarise(&out);
+        Ok(EvalRecord {
+            seed,
+            episodes: s.episodes,
+            success_rate: s.success_rate,
+            decisions_mean: s.decisions.mean,
+            decisions_p90: s.decisions.p90,
+            path_length_mean: s.path_length.mean,
+            angle_path_mean: s.angle_path.mean,
+            switches_mean: s.switches.mean,
+            sim_time_s_mean: s.sim_time_s.mean,
+            out_of_workspace: s.out_of_workspace,
+        })
+    }
+
+    /// The training metrics so far.
+    pub fn training_metrics(&self, final_eval: Option<EvalRecord>) -> DdpgMetrics {
+        DdpgMetrics {
+            epochs: self.epoch,
+            episodes: self.episodes,
+            env_steps: self.env_steps,
+            updates: self.updates,
+            progress: self.progress,
+            wall_s: self.metrics.last().map_or(0.0, |m| m.total_wall_s),
+            final_eval,
+            per_epoch: self.metrics.clone(),
+        }
+    }
+
+    /// The model file of the actor this run keeps.
+    pub fn model_file(&self, final_eval: Option<EvalRecord>) -> DdpgModelFile {
+        let (actor, _) = self.kept();
+        DdpgModelFile::new(
+            ObjectMeta::of(self.exec.object()),
+            *self.exec.config(),
+            self.config.clone(),
+            self.seed,
+            self.training_metrics(final_eval),
+            &actor,
+        )
+    }
+}
