@@ -423,6 +423,121 @@ async fn training_to_the_targets_stops_at_the_cap_saying_why() {
     svc.stop().await;
 }
 
+/// Issue 13: the DDPG-HER baseline through the service: a train task
+/// stores a model version of method `ddpg_her`; an evaluation runs it; it
+/// cannot plan a push point; its configuration is checked at submit.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ddpg_her_model_trains_evaluates_and_refuses_to_plan() {
+    let svc = Service::start("ddpg").await;
+    let c = svc.client().await;
+    let worker = spawn_worker(svc.worker("w-ddpg", 10));
+    let config = serde_json::json!({
+        "hidden": [16, 16], "batch_size": 32, "episode_steps": 20, "cycles_per_epoch": 2,
+        "updates_per_cycle": 3, "test_episodes": 1, "eval_episodes": 2
+    });
+    // Refused at submit, naming the field: a typed (DQN) config, a bad key.
+    let mut bad = train_spec("T", 2, 1);
+    bad.method = pb::Method::DdpgHer as i32;
+    let e = step("typed config", 10, c.submit_train(bad.clone())).await.unwrap_err();
+    assert!(
+        matches!(&e, SdkError::InvalidArgument { field: Some(f), .. } if f == "train.config"),
+        "{e:?}"
+    );
+    bad.config = None;
+    bad.config_json = r#"{"tau": 2}"#.into();
+    let e = step("bad key", 10, c.submit_train(bad.clone())).await.unwrap_err();
+    assert!(
+        matches!(&e, SdkError::InvalidArgument { field: Some(f), .. } if f == "train.config_json.tau"),
+        "{e:?}"
+    );
+    bad.config_json = config.to_string();
+    let task = step("submit train", 10, c.submit_train(bad)).await.unwrap();
+    let done = step("train", 120, c.wait_for_task(&task.id, Duration::from_secs(110)))
+        .await
+        .unwrap();
+    assert_eq!(done.state(), pb::TaskState::Succeeded, "{}", done.error);
+    let result: Value = serde_json::from_str(&done.result_json).unwrap();
+    assert_eq!(
+        (
+            result["method"].as_str(),
+            result["epochs"].as_u64(),
+            result["final_eval"]["episodes"].as_u64()
+        ),
+        (Some("ddpg-her"), Some(2), Some(2)),
+        "{result}"
+    );
+    assert_eq!(result["outcome"], "trained the 2 epochs asked for");
+    let model = step("get model", 10, c.get_model(&done.model_version)).await.unwrap();
+    assert_eq!(model.method(), pb::Method::DdpgHer);
+    let bytes = step("download", 10, c.download_model(&model.id)).await.unwrap();
+    let file = switchpush_core::learn::ddpg::DdpgModelFile::parse(std::str::from_utf8(&bytes).unwrap(), "d").unwrap();
+    assert_eq!((file.config.hidden.clone(), file.metrics.epochs), (vec![16, 16], 2));
+    let (status, m) = rest_get(svc.http, &format!("/api/v1/models/{}", model.id)).await;
+    assert_eq!((status, m["method"].as_str()), (200, Some("METHOD_DDPG_HER")), "{m}");
+
+    // Evaluated by the worker as a DDPG-HER policy; without a model the
+    // method is refused.
+    let eval = step(
+        "submit evaluate",
+        10,
+        c.submit_evaluate(pb::EvaluateSpec {
+            object: "T".into(),
+            model: model.id.clone(),
+            episodes: 2,
+            seed: 5,
+            ..Default::default()
+        }),
+    )
+    .await
+    .unwrap();
+    let done_eval = step("wait evaluate", 60, c.wait_for_task(&eval.id, Duration::from_secs(60)))
+        .await
+        .unwrap();
+    assert_eq!(done_eval.state(), pb::TaskState::Succeeded, "{}", done_eval.error);
+    let r: Value = serde_json::from_str(&done_eval.result_json).unwrap();
+    assert_eq!(
+        (r["method"].as_str(), r["episodes"].as_u64()),
+        (Some("ddpg-her"), Some(2)),
+        "{r}"
+    );
+    let e = step(
+        "evaluate without a model",
+        10,
+        c.submit_evaluate(pb::EvaluateSpec {
+            object: "T".into(),
+            method: pb::Method::DdpgHer as i32,
+            ..Default::default()
+        }),
+    )
+    .await
+    .unwrap_err();
+    assert!(
+        matches!(&e, SdkError::InvalidArgument { field: Some(f), .. } if f == "evaluate.model"),
+        "{e:?}"
+    );
+    // It chooses no push point, so it cannot plan one.
+    let e = step(
+        "plan",
+        10,
+        c.plan(pb::PlanRequest {
+            object: "T".into(),
+            pose: Some(pb::Pose {
+                x: 0.1,
+                y: 0.0,
+                theta: 0.0,
+            }),
+            goal: Some(pb::Pose::default()),
+            model: model.id.clone(),
+            ..Default::default()
+        }),
+    )
+    .await
+    .unwrap_err();
+    assert!(e.to_string().contains("DDPG-HER"), "{e}");
+    worker.stop().await;
+    svc.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn killed_worker_loses_at_most_an_epoch() {
     let svc = Service::start("kill").await;

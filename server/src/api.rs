@@ -12,6 +12,7 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use switchpush_core::Object;
+use switchpush_core::learn::ddpg::DdpgModelFile;
 use switchpush_core::learn::{ModelFile, QPolicy, TrainConfig};
 use tokio::sync::{mpsc, watch};
 use tonic::Code;
@@ -252,6 +253,16 @@ impl Api {
         let text = std::str::from_utf8(&bytes).map_err(|_| {
             ApiError::failed_precondition("model", format!("model version {} is not a model file", model.id))
         })?;
+        if DdpgModelFile::is_one(text) {
+            return Err(ApiError::failed_precondition(
+                "model",
+                format!(
+                    "model version {} is a DDPG-HER model: it moves the pusher directly and chooses no push \
+                     point, so it cannot plan one; give an SP-MPC or SP-PP model",
+                    model.id
+                ),
+            ));
+        }
         let file = ModelFile::parse(text, "model")
             .map_err(|e| ApiError::failed_precondition("model", format!("model version {}: {e}", model.id)))?;
         let policy = QPolicy::from_model(file, object)
@@ -331,6 +342,26 @@ impl Api {
                     ),
                 ));
             }
+            if s.method == Method::DdpgHer {
+                // The baseline has its own configuration (DdpgConfig's keys,
+                // as JSON only) and no continuation from a parent.
+                if s.config.is_some() {
+                    return Err(ApiError::invalid(
+                        "train.config",
+                        "the typed TrainConfig configures the DQN of SP-MPC and SP-PP; give a DDPG-HER \
+                         configuration as config_json (DdpgConfig's keys)",
+                    ));
+                }
+                if !s.parent_model.is_empty() {
+                    return Err(ApiError::invalid(
+                        "train.parent_model",
+                        "a DDPG-HER run starts from fresh weights; leave parent_model empty",
+                    ));
+                }
+                switchpush_core::learn::ddpg::DdpgConfig::from_task_json(&s.config_json, "train.config_json")
+                    .map_err(|e| ApiError::from_prefixed(Code::InvalidArgument, "", &e))?;
+                return Ok(TaskSpec::Train(s));
+            }
             // Checked whole by the parser the worker runs, so what is queued
             // is what trains; a typed config is stored as its JSON too.
             s.config_json = crate::train_config::checked_config_json("train", s.config.as_deref(), &s.config_json)?;
@@ -347,6 +378,12 @@ impl Api {
             s.object_version = o.0.version;
             if s.method == Method::Unspecified {
                 s.method = Method::SpMpc;
+            }
+            if s.model.is_empty() && s.method == Method::DdpgHer {
+                return Err(ApiError::invalid(
+                    "evaluate.model",
+                    "METHOD_DDPG_HER evaluates a DDPG-HER model: give its version id or alias",
+                ));
             }
             if s.model.is_empty() {
                 if s.selector.is_empty() {
@@ -592,21 +629,48 @@ impl Api {
                 "not UTF-8 text; expected a model file as `switchpush train` writes it",
             )
         })?;
-        let file = ModelFile::parse(text, "data")
-            .map_err(|e| ApiError::from_prefixed(Code::InvalidArgument, "", &e.to_string()))?;
         let entry = self.object_at(&train.object, train.object_version).await?;
-        file.object
-            .check(&entry.1)
-            .map_err(|e| ApiError::from_prefixed(Code::InvalidArgument, "data.", &e.to_string()))?;
-        let method = match file.method {
-            switchpush_core::executor::Method::SpMpc => Method::SpMpc,
-            switchpush_core::executor::Method::SpPp => Method::SpPp,
+        let check_object = |meta: &switchpush_core::learn::ObjectMeta| {
+            meta.check(&entry.1)
+                .map_err(|e| ApiError::from_prefixed(Code::InvalidArgument, "data.", &e.to_string()))
         };
-        let hyperparameters = serde_json::json!({
-            "config": file.config,
-            "exec": file.exec,
-            "network": file.network,
-        });
+        let (method, seed, hyperparameters, metrics) = if DdpgModelFile::is_one(text) {
+            let file = DdpgModelFile::parse(text, "data")
+                .map_err(|e| ApiError::from_prefixed(Code::InvalidArgument, "", &e.to_string()))?;
+            check_object(&file.object)?;
+            let hyperparameters = serde_json::json!({
+                "config": file.config,
+                "exec": file.exec,
+                "actor": file.actor,
+            });
+            let metrics = serde_json::to_string(&file.metrics).map_err(ApiError::internal)?;
+            (Method::DdpgHer, file.seed, hyperparameters, metrics)
+        } else {
+            let file = ModelFile::parse(text, "data")
+                .map_err(|e| ApiError::from_prefixed(Code::InvalidArgument, "", &e.to_string()))?;
+            check_object(&file.object)?;
+            let method = match file.method {
+                switchpush_core::executor::Method::SpMpc => Method::SpMpc,
+                switchpush_core::executor::Method::SpPp => Method::SpPp,
+            };
+            let hyperparameters = serde_json::json!({
+                "config": file.config,
+                "exec": file.exec,
+                "network": file.network,
+            });
+            let metrics = serde_json::to_string(&file.metrics).map_err(ApiError::internal)?;
+            (method, file.seed, hyperparameters, metrics)
+        };
+        if (method == Method::DdpgHer) != (train.method == Method::DdpgHer) {
+            return Err(ApiError::invalid(
+                "data",
+                format!(
+                    "a {} model file for a {} training task",
+                    method.as_db(),
+                    train.method.as_db()
+                ),
+            ));
+        }
         let parent = if !parent_id.is_empty() {
             Some(parent_id.to_string())
         } else if !train.parent_model.is_empty() {
@@ -618,9 +682,9 @@ impl Api {
             object: train.object.clone(),
             object_version: train.object_version,
             method,
-            seed: file.seed,
+            seed,
             hyperparameters_json: hyperparameters.to_string(),
-            metrics_json: serde_json::to_string(&file.metrics).map_err(ApiError::internal)?,
+            metrics_json: metrics,
             parent_id: parent,
             weights: data.to_vec(),
             expected_sha256: None,

@@ -38,6 +38,7 @@ pub fn method(m: t::Method) -> i32 {
         t::Method::Unspecified => pb::Method::Unspecified as i32,
         t::Method::SpMpc => pb::Method::SpMpc as i32,
         t::Method::SpPp => pb::Method::SpPp as i32,
+        t::Method::DdpgHer => pb::Method::DdpgHer as i32,
     }
 }
 
@@ -46,6 +47,7 @@ pub fn method_in(field: &str, v: i32) -> Result<t::Method, ApiError> {
         Ok(pb::Method::Unspecified) => Ok(t::Method::Unspecified),
         Ok(pb::Method::SpMpc) => Ok(t::Method::SpMpc),
         Ok(pb::Method::SpPp) => Ok(t::Method::SpPp),
+        Ok(pb::Method::DdpgHer) => Ok(t::Method::DdpgHer),
         Err(_) => Err(ApiError::invalid(field, format!("unknown method value {v}"))),
     }
 }

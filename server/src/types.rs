@@ -46,13 +46,18 @@ pub enum Method {
     SpMpc,
     #[serde(rename = "METHOD_SP_PP", alias = "sp_pp", alias = "sp-pp")]
     SpPp,
+    /// The data-driven baseline: DDPG with hindsight experience replay.
+    #[serde(rename = "METHOD_DDPG_HER", alias = "ddpg_her", alias = "ddpg-her")]
+    DdpgHer,
 }
 
 impl Method {
-    /// The store's name (`sp_mpc`, `sp_pp`); unspecified is SP-MPC.
+    /// The store's name (`sp_mpc`, `sp_pp`, `ddpg_her`); unspecified is
+    /// SP-MPC.
     pub fn as_db(self) -> &'static str {
         match self {
             Method::SpPp => "sp_pp",
+            Method::DdpgHer => "ddpg_her",
             _ => "sp_mpc",
         }
     }
@@ -60,6 +65,7 @@ impl Method {
     pub fn from_db(s: &str) -> Method {
         match s {
             "sp_pp" => Method::SpPp,
+            "ddpg_her" => Method::DdpgHer,
             _ => Method::SpMpc,
         }
     }

@@ -11,6 +11,7 @@ use std::path::Path;
 use switchpush_core::Object;
 use switchpush_core::executor::{ExecConfig, FixedSelector, GreedySelector, Method, RandomSelector, Selector};
 use switchpush_core::learn::QPolicy;
+use switchpush_core::learn::ddpg::{DdpgModelFile, DdpgPolicy};
 use switchpush_core::mpc::StickingConstraint;
 use switchpush_core::relocation::RelocationMode;
 
@@ -18,6 +19,9 @@ use switchpush_core::relocation::RelocationMode;
 enum MethodArg {
     SpMpc,
     SpPp,
+    /// The paper's baseline: DDPG with hindsight experience replay acting
+    /// on the pusher directly (train, eval and episode with its model).
+    DdpgHer,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -53,11 +57,19 @@ pub struct ExecArgs {
 
 impl ExecArgs {
     /// The method these arguments select.
+    /// The switching method these arguments select (DDPG-HER has none:
+    /// its executor settings only set the simulator, the thresholds and
+    /// the pusher's speed, and read as SP-MPC's).
     pub fn method(&self) -> Method {
         match self.method {
-            MethodArg::SpMpc => Method::SpMpc,
+            MethodArg::SpMpc | MethodArg::DdpgHer => Method::SpMpc,
             MethodArg::SpPp => Method::SpPp,
         }
+    }
+
+    /// `--method ddpg-her`.
+    pub fn ddpg_her(&self) -> bool {
+        matches!(self.method, MethodArg::DdpgHer)
     }
 
     /// The executor configuration these arguments describe.
@@ -113,6 +125,27 @@ pub fn model_or_selector(
         (None, Some(name)) => selector(name, object, seed),
         (None, None) => bail!("--model or --selector: one is needed"),
     }
+}
+
+/// The DDPG-HER policy in `path`, if `path` is a DDPG-HER model file
+/// (`None` for any other file: a DQN model is read by [`load_policy`]).
+pub fn ddpg_policy(path: &Path, object: &Object) -> Result<Option<DdpgPolicy>> {
+    let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("--model {}: {e}", path.display()))?;
+    if !DdpgModelFile::is_one(&text) {
+        return Ok(None);
+    }
+    let model = DdpgModelFile::parse(&text, &path.display().to_string())?;
+    Ok(Some(DdpgPolicy::from_model(model, object)?))
+}
+
+/// `--method ddpg-her` without a DDPG-HER `--model`: refused, naming why.
+pub fn check_ddpg_method(exec: &ExecArgs, ddpg: bool) -> Result<()> {
+    if exec.ddpg_her() && !ddpg {
+        bail!(
+            "--method ddpg-her: needs --model with a DDPG-HER model file (from `switchpush train --method ddpg-her`)"
+        );
+    }
+    Ok(())
 }
 
 /// A learned policy from a model file, checked against the object and the

@@ -4,7 +4,7 @@
 //! success, why (`reason`; an abort also `abort_reason`), and the goal
 //! tolerances it was judged with (`tolerance`, set by `--tolerance`).
 
-use super::common::{ExecArgs, ToleranceArgs, load_policy, selector, tolerance_json};
+use super::common::{ExecArgs, ToleranceArgs, check_ddpg_method, ddpg_policy, load_policy, selector, tolerance_json};
 use crate::args;
 use anyhow::Result;
 use clap::Args;
@@ -30,7 +30,8 @@ pub struct EpisodeArgs {
     /// Seed for the random selector and the simulator's noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Use a learned policy (a model file from `switchpush train`) instead of --selector.
+    /// Use a learned policy (a model file from `switchpush train`, DQN or
+    /// DDPG-HER) instead of --selector.
     #[arg(long, value_name = "FILE")]
     model: Option<PathBuf>,
     #[command(flatten)]
@@ -53,12 +54,22 @@ pub fn run(a: EpisodeArgs) -> Result<()> {
     let mut config = a.exec.config()?;
     a.tolerance.apply(&mut config);
     config.validate()?;
-    let mut sel: Box<dyn switchpush_core::executor::Selector> = match &a.model {
-        Some(path) => Box::new(load_policy(path, &object, config.method)?),
-        None => selector(&a.selector, &object, a.seed)?,
+    let ddpg = match &a.model {
+        Some(path) => ddpg_policy(path, &object)?,
+        None => None,
     };
+    check_ddpg_method(&a.exec, ddpg.is_some())?;
     let exec = Executor::new(object.clone(), config)?;
-    let episode = exec.run_episode(a.from, a.to, sel.as_mut(), a.seed)?;
+    let episode = match &ddpg {
+        Some(policy) => switchpush_core::learn::ddpg::simulate_episode(&exec, policy, a.from, a.to, a.seed, true)?,
+        None => {
+            let mut sel: Box<dyn switchpush_core::executor::Selector> = match &a.model {
+                Some(path) => Box::new(load_policy(path, &object, config.method)?),
+                None => selector(&a.selector, &object, a.seed)?,
+            };
+            exec.run_episode(a.from, a.to, sel.as_mut(), a.seed)?
+        }
+    };
     if let Some(path) = &a.svg {
         if episode.trajectory.is_empty() {
             eprintln!(

@@ -1,6 +1,6 @@
 //! `switchpush eval`: success rate and metrics over random starts.
 
-use super::common::{ExecArgs, load_policy, selector};
+use super::common::{ExecArgs, check_ddpg_method, ddpg_policy, load_policy, selector};
 use crate::args;
 use anyhow::Result;
 use clap::Args;
@@ -26,7 +26,8 @@ pub struct EvalArgs {
     /// greedy | random | fixed:ID
     #[arg(long, default_value = "greedy")]
     selector: String,
-    /// Evaluate a learned policy (a model file from `switchpush train`) instead of --selector.
+    /// Evaluate a learned policy (a model file from `switchpush train`,
+    /// DQN or DDPG-HER) instead of --selector.
     #[arg(long, value_name = "FILE")]
     model: Option<std::path::PathBuf>,
     #[command(flatten)]
@@ -55,7 +56,16 @@ pub fn run(a: EvalArgs) -> Result<()> {
         goal: a.to,
         ..EvalConfig::default()
     };
+    let ddpg = match &a.model {
+        Some(path) => ddpg_policy(path, &object)?,
+        None => None,
+    };
+    check_ddpg_method(&a.exec, ddpg.is_some())?;
     let (summary, episodes) = match &a.model {
+        Some(_) if ddpg.is_some() => {
+            let policy = ddpg.as_ref().expect("checked");
+            switchpush_core::learn::ddpg::evaluate(&exec, policy, &config, 2)?
+        }
         Some(path) => {
             let policy = load_policy(path, &object, exec.config().method)?;
             evaluate(&exec, &config, &mut |_| Box::new(policy.clone()))?
@@ -80,6 +90,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         }
     }
     let selector_name = match &a.model {
+        Some(path) if ddpg.is_some() => format!("DDPG-HER model {}", path.display()),
         Some(path) => format!("model {}", path.display()),
         None => a.selector.clone(),
     };

@@ -5,7 +5,7 @@
 //! stderr (`RUST_LOG`, default `warn`): every abort is a `WARN` line with
 //! its reason.
 
-use super::common::{ExecArgs, ToleranceArgs, model_or_selector, tolerance_json};
+use super::common::{ExecArgs, ToleranceArgs, check_ddpg_method, ddpg_policy, model_or_selector, tolerance_json};
 use super::episode::episode_json;
 use crate::args;
 use anyhow::{Context, Result};
@@ -14,7 +14,7 @@ use std::path::PathBuf;
 use switchpush_cell::{TlsFiles, ZenohOptions};
 use switchpush_core::Pose;
 use switchpush_core::executor::Selector;
-use switchpush_worker::live::{CellLink, LiveConfig, run_live_episode};
+use switchpush_worker::live::{CellLink, LiveConfig, run_live_ddpg_episode, run_live_episode};
 
 /// Mutual TLS on zenoh from PEM files, shared by every command that opens
 /// a zenoh session (docs/cell-protocol.md, "Deployment").
@@ -152,7 +152,8 @@ pub struct LiveArgs {
     /// Goal pose of {B} in {W}: X,Y,THETA (m, m, rad).
     #[arg(long, value_name = "X,Y,THETA", value_parser = args::pose, allow_hyphen_values = true)]
     to: Pose,
-    /// A model file from `switchpush train`.
+    /// A model file from `switchpush train` (DQN, or DDPG-HER: its actions
+    /// are streamed as PUSH_STEPs).
     #[arg(long, value_name = "FILE", conflicts_with = "selector")]
     model: Option<PathBuf>,
     /// greedy | random | fixed:ID, when no --model.
@@ -190,13 +191,21 @@ pub fn run(a: LiveArgs) -> Result<()> {
     let mut config = a.exec.config()?;
     a.tolerance.apply(&mut config);
     config.validate()?;
-    let mut sel: Box<dyn Selector> = model_or_selector(
-        a.model.as_deref(),
-        a.selector.as_deref(),
-        &object,
-        config.method,
-        a.seed,
-    )?;
+    let ddpg = match &a.model {
+        Some(path) => ddpg_policy(path, &object)?,
+        None => None,
+    };
+    check_ddpg_method(&a.exec, ddpg.is_some())?;
+    let mut sel: Option<Box<dyn Selector>> = match ddpg {
+        Some(_) => None,
+        None => Some(model_or_selector(
+            a.model.as_deref(),
+            a.selector.as_deref(),
+            &object,
+            config.method,
+            a.seed,
+        )?),
+    };
     let live = LiveConfig {
         stale_mocap: std::time::Duration::from_millis(a.stale_mocap_ms),
         heartbeat_timeout: std::time::Duration::from_millis(a.heartbeat_timeout_ms),
@@ -206,7 +215,11 @@ pub fn run(a: LiveArgs) -> Result<()> {
     };
     let session = a.zenoh.controller().open_blocking()?;
     let mut link = CellLink::open(&session, &a.cell, live).with_context(|| format!("opening cell {}", a.cell))?;
-    let result = run_live_episode(&mut link, &object, a.to, sel.as_mut(), config)?;
+    let result = match (&ddpg, sel.as_mut()) {
+        (Some(policy), _) => run_live_ddpg_episode(&mut link, &object, a.to, policy, config)?,
+        (None, Some(sel)) => run_live_episode(&mut link, &object, a.to, sel.as_mut(), config)?,
+        (None, None) => anyhow::bail!("--model or --selector: one is needed"),
+    };
     let e = &result.episode;
     switchpush_worker::reasons::log_end(&format!("live episode on cell {}", a.cell), e);
     if a.json {

@@ -1,5 +1,6 @@
 //! `switchpush train`: train a push-point selection policy (DQN) in
-//! simulation.
+//! simulation, or, with `--method ddpg-her`, the paper's baseline
+//! (`train_ddpg`).
 //!
 //! A checkpoint is written after every epoch to `<--out>.ckpt` (for
 //! `models/t.spm`: `models/t.spm.ckpt`); `--resume` continues from it and
@@ -24,7 +25,7 @@ use switchpush_core::learn::{
 };
 
 #[derive(Clone, Copy, ValueEnum)]
-enum OptimizerArg {
+pub(crate) enum OptimizerArg {
     /// SGD with momentum 0.9, dampening 0 (the paper's).
     Sgd,
     Adam,
@@ -34,68 +35,68 @@ enum OptimizerArg {
 pub struct TrainArgs {
     /// Built-in object name or JSON object file.
     #[arg(long)]
-    object: String,
+    pub(crate) object: String,
     #[command(flatten)]
-    exec: ExecArgs,
+    pub(crate) exec: ExecArgs,
     /// Seed of the weights, the starts, exploration and replay.
     #[arg(long, default_value_t = 1)]
-    seed: u64,
+    pub(crate) seed: u64,
     /// The model file to write (its checkpoint goes to FILE.ckpt).
     #[arg(long, value_name = "FILE")]
-    out: PathBuf,
+    pub(crate) out: PathBuf,
     /// Train until this many epochs in total (a resumed run's earlier
     /// epochs count); without it, until the targets are met.
     #[arg(long)]
-    epochs: Option<usize>,
+    pub(crate) epochs: Option<usize>,
     /// Hard cap on epochs when training to the targets.
     #[arg(long = "max-epochs", default_value_t = 200)]
-    max_epochs: usize,
+    pub(crate) max_epochs: usize,
     /// Continue from the checkpoint next to --out.
     #[arg(long)]
-    resume: bool,
+    pub(crate) resume: bool,
     /// Append one JSON line of metrics per epoch to this file.
     #[arg(long, value_name = "FILE")]
-    log: Option<PathBuf>,
+    pub(crate) log: Option<PathBuf>,
     /// The settings every flag and key not given takes: `default` (Adam at
     /// 1e-3, a 64-64 network: meets the training targets) or `paper` (SGD at
     /// 1e-4, 10-10: Table 2, Sec. 4.3).
     #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(switchpush_core::learn::PRESETS), default_value = "default")]
-    preset: String,
+    pub(crate) preset: String,
     /// The optimizer [default: the preset's: adam, or sgd with the paper
     /// preset].
     #[arg(long, value_enum)]
-    optimizer: Option<OptimizerArg>,
+    pub(crate) optimizer: Option<OptimizerArg>,
     /// Learning rate [default: the preset's: 1e-3, or 1e-4 with the paper
     /// preset].
     #[arg(long, value_parser = args::finite, allow_hyphen_values = true)]
-    lr: Option<f64>,
+    pub(crate) lr: Option<f64>,
     /// Hidden layer widths of the Q-network, e.g. 64,64 [default: the
     /// preset's: 64,64, or 10,10 (the paper's Table 2)].
     #[arg(long, value_name = "W1,W2,...", value_delimiter = ',')]
-    hidden: Option<Vec<usize>>,
+    pub(crate) hidden: Option<Vec<usize>>,
     /// Training episodes per epoch.
     #[arg(long = "episodes-per-epoch")]
-    episodes_per_epoch: Option<usize>,
+    pub(crate) episodes_per_epoch: Option<usize>,
     /// A JSON file of training hyperparameters (TrainConfig's keys, as a
     /// train task's `config_json`; missing ones take the preset's). The
     /// flags above override it.
     #[arg(long, value_name = "FILE")]
-    config: Option<PathBuf>,
+    pub(crate) config: Option<PathBuf>,
     /// Episodes of the final evaluation (0: none).
     #[arg(long = "eval-episodes", default_value_t = 120)]
-    eval_episodes: usize,
+    pub(crate) eval_episodes: usize,
     /// Seed of the final evaluation's starts.
     #[arg(long = "eval-seed", default_value_t = 7)]
-    eval_seed: u64,
+    pub(crate) eval_seed: u64,
     /// Domain randomisation: every training episode's simulator draws μ_c
     /// from 0.3–0.9 and h from 0.6–1.6× the object's, and measures with
     /// 0.5 mm / 2 mrad noise, so the policy's choices hold when the model
     /// is off (recorded in the model file; its evaluations run the same way).
     #[arg(long)]
-    randomize: bool,
+    pub(crate) randomize: bool,
     /// Print the summary as JSON.
     #[arg(long)]
-    json: bool,
+    pub(crate) json: bool,
 }
 
 /// Mean time (µs) of one greedy decision (one forward pass) of the
@@ -207,6 +208,9 @@ impl LoopHooks for Hooks<'_> {
 }
 
 pub fn run(a: TrainArgs) -> Result<()> {
+    if a.exec.ddpg_her() {
+        return super::train_ddpg::run(&a);
+    }
     let object = args::load_object(&a.object)?;
     let mut exec = a.exec.config()?;
     if a.randomize {
@@ -263,7 +267,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         LoopEnd::Finished(out) => out,
         LoopEnd::Cancelled => bail!("training was cancelled"),
     };
-    let (final_eval, model) = (out.final_eval, out.model);
+    let (final_eval, model, kept) = (out.final_eval, out.model, out.kept_epoch);
     model.save(&a.out)?;
     let decision_us = decision_time_us(&trainer)?;
     let p = trainer.progress();
@@ -281,6 +285,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 "train_target_epoch": p.train_target_epoch,
                 "train_target_wall_s": p.train_target_wall_s,
                 "targets_met_epoch": p.targets_met_epoch,
+                "kept_epoch": kept.unwrap_or(trainer.epoch()),
                 "wall_s": model.metrics.wall_s,
                 "env_s": trainer.metrics().iter().map(|m| m.env_s).sum::<f64>(),
                 "net_s": trainer.metrics().iter().map(|m| m.net_s).sum::<f64>(),
@@ -302,7 +307,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
         } else if met {
             format!("; targets met at epoch {}", p.targets_met_epoch.unwrap_or(0))
         } else {
-            format!("; targets NOT met within {cap} epochs")
+            match kept {
+                Some(e) => format!(
+                    "; targets NOT met within {cap} epochs: the model is epoch {e}'s, the best on a held-out evaluation"
+                ),
+                None => format!("; targets NOT met within {cap} epochs"),
+            }
         };
         let eval = final_eval.map_or(String::new(), |e| {
             format!(

@@ -48,6 +48,15 @@ pub(crate) fn tolerance_json(exec: &ExecConfig) -> serde_json::Value {
 /// blocking job that runs it.
 pub(crate) async fn prepare(ctx: &Arc<Ctx>, task: &pb::Task, lease_id: &str) -> Result<JobFn, String> {
     match &task.spec {
+        Some(pb::task::Spec::Train(spec)) if spec.method == pb::Method::DdpgHer as i32 => {
+            let object = fetch_object(ctx, &spec.object, spec.object_version).await?;
+            let spec = spec.clone();
+            let eval_default = ctx.config.eval_episodes;
+            let attempt = task.attempts;
+            Ok(Box::new(move |job| {
+                crate::ddpg_jobs::train_job(&job, object, &spec, eval_default, attempt)
+            }))
+        }
         Some(pb::task::Spec::Train(spec)) => {
             let object = fetch_object(ctx, &spec.object, spec.object_version).await?;
             let cp = ctx
@@ -191,6 +200,8 @@ fn core_method(m: i32) -> Option<Method> {
         pb::Method::Unspecified => None,
         pb::Method::SpMpc => Some(Method::SpMpc),
         pb::Method::SpPp => Some(Method::SpPp),
+        // Its model says how it runs.
+        pb::Method::DdpgHer => None,
     }
 }
 
@@ -264,7 +275,7 @@ fn train_job(
             t.stop_success
         ),
         (None, None) => format!(
-            "stopped at the cap of {} epochs without meeting the targets: {}; the model is the last epoch's",
+            "stopped at the cap of {} epochs without meeting the targets: {}; {}",
             trainer.epoch(),
             match (p.train_target_epoch, &p.last_eval) {
                 (None, _) => format!("training success never reached {}", t.train_success),
@@ -276,6 +287,14 @@ fn train_job(
                     "training success reached {} at epoch {e}, but no greedy screening reached {}",
                     t.train_success, t.eval_success
                 ),
+            },
+            match (out.kept_epoch, p.best_success) {
+                (Some(e), Some(s)) => format!(
+                    "the model is epoch {e}'s network, the best on a held-out evaluation ({s:.3}), not the last epoch's"
+                ),
+                _ if p.best_epoch.is_some() =>
+                    "the model is the last epoch's, the best on a held-out evaluation".to_string(),
+                _ => "no held-out evaluation ran, so the model is the last epoch's".to_string(),
             }
         ),
     };
@@ -289,6 +308,7 @@ fn train_job(
         "targets_met": out.targets_met,
         "train_target_epoch": p.train_target_epoch,
         "targets_met_epoch": p.targets_met_epoch,
+        "kept_epoch": out.kept_epoch.unwrap_or(trainer.epoch()),
         "updates": trainer.updates(),
         "wall_s": model.metrics.wall_s,
         "final_eval": out.final_eval,
@@ -377,7 +397,15 @@ pub fn trajectory_json(points: &[switchpush_core::executor::TrajectoryPoint]) ->
 }
 
 fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Option<Vec<u8>>) -> Result<Finish, String> {
+    let ddpg = match &model {
+        Some(data) => crate::ddpg_jobs::ddpg_policy(data, &object, "evaluate.model")?,
+        None => None,
+    };
+    if spec.method == pb::Method::DdpgHer as i32 && ddpg.is_none() {
+        return Err("evaluate.model: METHOD_DDPG_HER needs a DDPG-HER model".into());
+    }
     let (exec_config, policy) = match model {
+        _ if ddpg.is_some() => (ddpg.as_ref().map(|d| d.0).unwrap_or_default(), None),
         Some(data) => {
             let (mut exec, policy) = model_policy(&data, &object, "evaluate.model")?;
             if let Some(m) = core_method(spec.method) {
@@ -399,7 +427,9 @@ fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Optio
         spec.goal_position_tolerance,
         spec.goal_angle_tolerance,
     )?;
-    let selector_name = if policy.is_some() {
+    let selector_name = if ddpg.is_some() {
+        format!("DDPG-HER model {}", spec.model)
+    } else if policy.is_some() {
         format!("model {}", spec.model)
     } else if spec.selector.is_empty() {
         "greedy".to_string()
@@ -409,7 +439,7 @@ fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Optio
     let random = match selector_name.as_str() {
         "greedy" => false,
         "random" => true,
-        _ if policy.is_some() => false,
+        _ if policy.is_some() || ddpg.is_some() => false,
         other => return Err(format!("evaluate.selector: unknown selector {other:?}")),
     };
     // The server bounds this at submit; a worker checks again before
@@ -441,14 +471,20 @@ fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Optio
         if job.cancelled() {
             return Err("cancelled".into());
         }
-        let mut selector: Box<dyn Selector> = match &policy {
-            Some(p) => Box::new(p.clone()),
-            None if random => Box::new(RandomSelector::new(seed)),
-            None => Box::new(GreedySelector),
-        };
         // Recorded, for the trajectory: recording changes nothing else.
-        let run = exec.start(start, config.goal, seed, true).map_err(|e| e.to_string())?;
-        let e = exec.run_to_end(run, selector.as_mut()).map_err(|e| e.to_string())?;
+        let e = match &ddpg {
+            Some((_, p)) => switchpush_core::learn::ddpg::simulate_episode(&exec, p, start, config.goal, seed, true)
+                .map_err(|e| e.to_string())?,
+            None => {
+                let mut selector: Box<dyn Selector> = match &policy {
+                    Some(p) => Box::new(p.clone()),
+                    None if random => Box::new(RandomSelector::new(seed)),
+                    None => Box::new(GreedySelector),
+                };
+                let run = exec.start(start, config.goal, seed, true).map_err(|e| e.to_string())?;
+                exec.run_to_end(run, selector.as_mut()).map_err(|e| e.to_string())?
+            }
+        };
         let ep = EvalEpisode::of(start, seed, &e);
         let mut v = serde_json::to_value(&ep).map_err(|e| e.to_string())?;
         v["rounds"] = serde_json::to_value(&e.rounds).unwrap_or(json!([]));
@@ -472,7 +508,11 @@ fn evaluate_job(job: &Job, object: Object, spec: &pb::EvaluateSpec, model: Optio
     let mut v = json!(summary);
     v["object"] = json!(exec.object().name());
     v["selector"] = json!(selector_name);
-    v["method"] = json!(exec.config().method);
+    v["method"] = if ddpg.is_some() {
+        json!("ddpg-her")
+    } else {
+        json!(exec.config().method)
+    };
     v["seed"] = json!(spec.seed);
     v["tolerance"] = tolerance_json(exec.config());
     Ok(Finish {

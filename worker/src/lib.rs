@@ -62,6 +62,7 @@
 //! submit: unknown keys and out-of-range values never reach a worker.
 
 mod cells;
+mod ddpg_jobs;
 mod jobs;
 mod lease;
 pub mod live;

@@ -56,14 +56,19 @@ async fn prepare_live(ctx: &Arc<Ctx>, task: &pb::Task, spec: &pb::LiveEpisodeSpe
         spec.goal_angle_tolerance,
     )?;
     let object = fetch_object(ctx, &spec.object, spec.object_version).await?;
-    let (exec, policy) = if spec.model.is_empty() {
-        (ExecConfig::default(), None)
+    let (exec, policy, ddpg) = if spec.model.is_empty() {
+        (ExecConfig::default(), None, None)
     } else {
         let data = fetch_model_version(ctx, &spec.model, Some(&spec.object))
             .await
             .map_err(|e| format!("live_episode.model: downloading {}: {e}", spec.model))?;
-        let (exec, policy) = model_policy(&data, &object, "live_episode.model")?;
-        (exec, Some(policy))
+        match crate::ddpg_jobs::ddpg_policy(&data, &object, "live_episode.model")? {
+            Some((exec, policy)) => (exec, None, Some(policy)),
+            None => {
+                let (exec, policy) = model_policy(&data, &object, "live_episode.model")?;
+                (exec, Some(policy), None)
+            }
+        }
     };
     let exec = with_tolerances(
         exec,
@@ -85,12 +90,18 @@ async fn prepare_live(ctx: &Arc<Ctx>, task: &pb::Task, spec: &pb::LiveEpisodeSpe
     Ok(Box::new(move |job| {
         let mut link = live::CellLink::open(&session, &cell_id, live_config).map_err(|e| e.to_string())?;
         link.set_cancel_flag(job.cancel.clone());
-        let mut selector: Box<dyn Selector> = match policy {
-            Some(p) => Box::new(p),
-            None => Box::new(GreedySelector),
-        };
         let start = link.latest_pose();
-        let r = live::run_live_episode(&mut link, &object, goal, selector.as_mut(), exec).map_err(|e| e.to_string())?;
+        let r = match &ddpg {
+            Some(p) => live::run_live_ddpg_episode(&mut link, &object, goal, p, exec),
+            None => {
+                let mut selector: Box<dyn Selector> = match policy {
+                    Some(p) => Box::new(p),
+                    None => Box::new(GreedySelector),
+                };
+                live::run_live_episode(&mut link, &object, goal, selector.as_mut(), exec)
+            }
+        }
+        .map_err(|e| e.to_string())?;
         let e = &r.episode;
         reasons::log_end(&format!("task {task_id}: live episode on cell {cell_id}"), e);
         let abort_reason = reasons::abort_reason(e);

@@ -132,7 +132,12 @@ struct Field {
     hint: &'static str,
 }
 
-const METHODS: &[(&str, &str)] = &[("", "default (SP-MPC)"), ("sp_mpc", "SP-MPC"), ("sp_pp", "SP-PP")];
+const METHODS: &[(&str, &str)] = &[
+    ("", "default (SP-MPC)"),
+    ("sp_mpc", "SP-MPC"),
+    ("sp_pp", "SP-PP"),
+    ("ddpg_her", "DDPG-HER (baseline)"),
+];
 const SELECTORS: &[(&str, &str)] = &[("", "greedy"), ("greedy", "greedy"), ("random", "random")];
 
 const fn f(path: &'static str, label: &'static str, kind: Kind, hint: &'static str) -> Field {
@@ -172,7 +177,7 @@ fn fields(kind: TaskKind) -> &'static [Field] {
             "train.config_json",
             "Configuration (JSON)",
             Kind::Area,
-            "TrainConfig's keys, as --config; empty: the defaults (Adam 1e-3, 64-64); {\"preset\": \"paper\"}: the paper's",
+            "TrainConfig's keys (DDPG-HER: DdpgConfig's), as --config; empty: the defaults (Adam 1e-3, 64-64); {\"preset\": \"paper\"}: the paper's",
         ),
     ];
     const EVALUATE: &[Field] = &[

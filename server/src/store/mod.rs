@@ -34,6 +34,7 @@ mod episodes;
 mod events;
 mod models;
 mod objects;
+mod rebuild;
 mod tasks;
 mod workers;
 
@@ -214,9 +215,10 @@ impl Store {
             .busy_timeout(options.busy_timeout);
         let pool = SqlitePoolOptions::new()
             .max_connections(options.max_connections.max(1))
-            .connect_with(connect)
+            .connect_with(connect.clone())
             .await?;
         sqlx::migrate!("../migrations").run(&pool).await?;
+        rebuild::allow_ddpg_her(&connect).await?;
         let (events, _) = broadcast::channel(1024);
         let store = Store {
             pool,

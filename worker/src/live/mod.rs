@@ -44,6 +44,7 @@ use switchpush_cell::CellError;
 use switchpush_cell::msg::CellDescription;
 use switchpush_core::executor::{Episode, EpisodeEnd, ExecConfig, ExecError, Executor, Selector};
 use switchpush_core::geometry::Pose;
+use switchpush_core::learn::ddpg::{self, DdpgPolicy};
 use switchpush_core::object::Object;
 use switchpush_core::relocation::RelocationMode;
 use thiserror::Error;
@@ -181,6 +182,53 @@ pub fn run_live_episode(
     selector: &mut dyn Selector,
     config: ExecConfig,
 ) -> Result<LiveEpisode, LiveError> {
+    on_cell(link, object, config, |exec, plant| {
+        let mut run = exec.start_with(plant, goal, true)?;
+        let result = loop {
+            if run.end().is_some() {
+                break Ok(());
+            }
+            if let Err(e) = exec.decide_and_step(&mut run, selector) {
+                break Err(e);
+            }
+        };
+        let episode = exec.finish(run);
+        result.map(|()| episode).map_err(LiveError::from)
+    })
+}
+
+/// Runs one live episode of the DDPG-HER baseline on an open link: the
+/// pusher is brought to a push point, then every action of the policy is
+/// one PUSH_STEP (`ddpg::env::run_episode`), with the same success test
+/// as the switching methods'. The pusher is halted at the end.
+pub fn run_live_ddpg_episode(
+    link: &mut CellLink,
+    object: &Object,
+    goal: Pose,
+    policy: &DdpgPolicy,
+    config: ExecConfig,
+) -> Result<LiveEpisode, LiveError> {
+    let cell = link.description().cell_id.clone();
+    on_cell(link, object, config, |exec, plant| {
+        let mut actor = policy.clone();
+        let first = ddpg::env::start_point(exec, 0);
+        ddpg::env::run_episode(exec, policy.config(), &mut actor, plant, goal, first, true)
+            .map(|(episode, _)| episode)
+            .map_err(|e| LiveError::Cell {
+                cell: cell.clone(),
+                message: format!("the DDPG-HER episode: {e}"),
+            })
+    })
+}
+
+/// The common frame of a live episode: the pusher radius check, the
+/// executor for the cell, the plant, the halt at the end, the latency.
+fn on_cell(
+    link: &mut CellLink,
+    object: &Object,
+    config: ExecConfig,
+    run: impl FnOnce(&Executor, LivePlant<'_>) -> Result<Episode, LiveError>,
+) -> Result<LiveEpisode, LiveError> {
     let cell = link.description().clone();
     if (object.pusher_radius() - cell.pusher_radius).abs() > 1e-3 {
         return Err(LiveError::Cell {
@@ -195,20 +243,9 @@ pub fn run_live_episode(
     let exec = Executor::new(object.clone(), exec_config_for(config, &cell))?;
     let first_latency = link.latencies().len();
     let first_recovery = link.recoveries.len();
-    let plant = LivePlant::new(link, object);
-    let mut run = exec.start_with(plant, goal, true)?;
-    let result = loop {
-        if run.end().is_some() {
-            break Ok(());
-        }
-        if let Err(e) = exec.decide_and_step(&mut run, selector) {
-            break Err(e);
-        }
-    };
-    let (episode, plant) = exec.finish_into(run);
-    let link = plant.link;
+    let result = run(&exec, LivePlant::new(&mut *link, object));
     link.halt();
-    result?;
+    let episode = result?;
     match (episode.end, &episode.abort_reason) {
         (EpisodeEnd::Success, _) => {}
         (end, Some(reason)) => tracing::warn!(cell = %cell.cell_id, ?end, "live episode ended: {reason}"),

@@ -1,0 +1,158 @@
+//! `switchpush train --method ddpg-her`: the paper's baseline, DDPG with
+//! hindsight experience replay (`switchpush_core::learn::ddpg`).
+//!
+//! The flags are `train`'s: `--config FILE` is a JSON of `DdpgConfig`'s
+//! keys, `--preset paper` the OpenAI baselines settings the paper used,
+//! `--hidden` the actor's and critic's widths, `--lr` both learning
+//! rates. Without `--epochs` a run trains to the targets (a greedy test
+//! ≥ 0.75, then held-out evaluations ≥ 0.9) within `--max-epochs`, and keeps
+//! the best actor when the cap stops it. There are no checkpoints
+//! (`--resume` is refused): a run is minutes, not hours.
+
+use super::train::TrainArgs;
+use crate::args;
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+use std::io::Write;
+use switchpush_core::learn::LoopPlan;
+use switchpush_core::learn::ddpg::{DdpgConfig, DdpgEpochMetrics, DdpgTrainer, train_ddpg};
+
+/// The DDPG-HER configuration the flags describe.
+pub fn ddpg_config(a: &TrainArgs) -> Result<DdpgConfig> {
+    let mut c = match &a.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("--config {}", path.display()))?;
+            let base = DdpgConfig::preset(&a.preset).context("--preset: unknown preset")?;
+            let mut v = serde_json::to_value(&base)?;
+            let given: serde_json::Value =
+                serde_json::from_str(&text).with_context(|| format!("--config {}: not valid JSON", path.display()))?;
+            let (Some(m), Some(g)) = (v.as_object_mut(), given.as_object()) else {
+                bail!("--config {}: must be a JSON object", path.display());
+            };
+            for (k, x) in g {
+                m.insert(k.clone(), x.clone());
+            }
+            DdpgConfig::from_json(&v.to_string(), &format!("--config {}", path.display()))
+                .map_err(anyhow::Error::msg)?
+        }
+        None => DdpgConfig::preset(&a.preset).context("--preset: unknown preset")?,
+    };
+    if a.optimizer.is_some() {
+        bail!("--optimizer: DDPG-HER always uses Adam (as baselines); leave the flag out");
+    }
+    if a.episodes_per_epoch.is_some() {
+        bail!(
+            "--episodes-per-epoch: DDPG-HER's epoch is cycles of rollouts; set cycles_per_epoch and rollouts_per_cycle with --config"
+        );
+    }
+    if let Some(lr) = a.lr {
+        c.actor_lr = lr;
+        c.critic_lr = lr;
+    }
+    if let Some(h) = &a.hidden {
+        c.hidden = h.clone();
+    }
+    c.validate()?;
+    Ok(c)
+}
+
+fn message(m: &DdpgEpochMetrics) -> String {
+    let test = m.test_success.map_or("-".to_string(), |s| format!("{s:.2}"));
+    let mut s = format!(
+        "train {:.2} test {test} Q {} steps {:.0}",
+        m.train_success,
+        m.mean_q.map_or("-".to_string(), |q| format!("{q:.1}")),
+        m.mean_steps
+    );
+    if let Some(e) = m.eval.or(m.screen) {
+        s.push_str(&format!(" eval {}/{}", e.successes, e.planned));
+    }
+    s
+}
+
+pub fn run(a: &TrainArgs) -> Result<()> {
+    if a.resume {
+        bail!("--resume: DDPG-HER runs keep no checkpoint; run again without --resume");
+    }
+    if a.epochs == Some(0) {
+        bail!("--epochs: must be at least 1");
+    }
+    let object = args::load_object(&a.object)?;
+    let mut exec = a.exec.config()?;
+    if a.randomize {
+        exec.sim.randomization = switchpush_core::sim::Randomization::DOMAIN;
+        exec.sim.noise = switchpush_core::sim::PoseNoise::MOCAP;
+    }
+    let config = ddpg_config(a)?;
+    let mut targets = DdpgTrainer::default_targets();
+    targets.max_epochs = a.max_epochs;
+    let mut trainer = DdpgTrainer::new(object, exec, config, targets, a.seed)?;
+    let plan = LoopPlan {
+        epochs: a.epochs,
+        max_epochs: Some(a.max_epochs),
+        eval_episodes: a.eval_episodes,
+        eval_seed: a.eval_seed,
+    };
+    let cap = a.epochs.unwrap_or(a.max_epochs);
+    let mut log = match &a.log {
+        Some(path) => Some(std::fs::File::create(path).with_context(|| format!("--log {}", path.display()))?),
+        None => None,
+    };
+    let pb = ProgressBar::new(cap as u64);
+    pb.set_style(
+        ProgressStyle::with_template("{bar:24} epoch {pos}/{len} {msg} [{elapsed_precise}, ETA {eta}]")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    let out = train_ddpg(&mut trainer, &plan, &mut |_, m: &DdpgEpochMetrics| -> Result<()> {
+        if let Some(f) = log.as_mut() {
+            writeln!(f, "{}", serde_json::to_string(m)?).context("--log: writing")?;
+        }
+        pb.set_message(message(m));
+        pb.set_position(m.epoch as u64);
+        Ok(())
+    })?;
+    pb.finish_and_clear();
+    let Some(out) = out else {
+        bail!("training was cancelled");
+    };
+    out.model.save(&a.out)?;
+    let p = trainer.progress();
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string(&json!({
+                "object": trainer.executor().object().name(),
+                "method": "ddpg-her",
+                "seed": a.seed,
+                "epochs": trainer.epoch(),
+                "test_target_epoch": p.test_target_epoch,
+                "targets_met_epoch": p.targets_met_epoch,
+                "kept_epoch": trainer.kept_epoch(),
+                "outcome": out.outcome,
+                "wall_s": out.model.metrics.wall_s,
+                "env_steps": out.model.metrics.env_steps,
+                "updates": out.model.metrics.updates,
+                "final_eval": out.final_eval,
+                "model": a.out.display().to_string(),
+            }))?
+        );
+    } else {
+        let eval = out.final_eval.map_or(String::new(), |e| {
+            format!(
+                "; evaluation success {:.3} over {} (seed {}), steps {:.1}",
+                e.success_rate, e.episodes, e.seed, e.decisions_mean
+            )
+        });
+        println!(
+            "{} (ddpg-her): {} epochs, {}{eval}; {:.1} s; model {}",
+            trainer.executor().object().name(),
+            trainer.epoch(),
+            out.outcome,
+            out.model.metrics.wall_s,
+            a.out.display()
+        );
+    }
+    Ok(())
+}
