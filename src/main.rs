@@ -19,12 +19,14 @@ enum Command {
     Objects(cmd::objects::ObjectsArgs),
     /// Push an object at constant velocity in the quasi-static simulator.
     Sim(cmd::sim::SimArgs),
-    /// Run one simulated switching-push episode (SP-MPC or SP-PP).
+    /// Run one simulated episode (SP-MPC or SP-PP; DDPG-HER with its model).
     Episode(cmd::episode::EpisodeArgs),
     /// Evaluate a selector over random starts (success rate and metrics).
     Eval(cmd::eval::EvalArgs),
-    /// Train a push-point selection policy (DQN) in simulation.
+    /// Train a push-point selection policy (DQN) in simulation, or the DDPG-HER baseline.
     Train(cmd::train::TrainArgs),
+    /// Rerun the paper's experiments (Fig. 8, Fig. 10) for SP-MPC, SP-PP and DDPG-HER, and write the report.
+    Repro(cmd::repro::ReproArgs),
     /// Run the service: gRPC and REST servers with an embedded worker.
     Serve(cmd::serve::ServeArgs),
     /// Load-test the service on loopback: concurrent Plan calls, then a burst of tasks.
@@ -71,6 +73,7 @@ fn main() -> std::process::ExitCode {
         Command::Episode(a) => cmd::episode::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::Train(a) => cmd::train::run(a),
+        Command::Repro(a) => cmd::repro::run(a),
         Command::Serve(a) => cmd::serve::run(a),
         Command::Loadtest(a) => cmd::loadtest::run(a),
         Command::Soak(a) => cmd::soak::run(a),

@@ -385,3 +385,147 @@ fn eval_json_summarises_the_episodes() {
         "push point 9",
     );
 }
+
+/// Issue 13: `train --method ddpg-her` writes a DDPG-HER model file that
+/// `eval` and `episode` run; the method without such a model is refused.
+#[test]
+fn the_ddpg_her_baseline_trains_and_its_model_runs_in_eval_and_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("t.json");
+    let config = dir.path().join("c.json");
+    std::fs::write(
+        &config,
+        r#"{"hidden": [16, 16], "batch_size": 32, "episode_steps": 20, "cycles_per_epoch": 2, "updates_per_cycle": 2}"#,
+    )
+    .unwrap();
+    let m = model.to_str().unwrap();
+    let v = stdout_json(&switchpush(&[
+        "train",
+        "--object",
+        "T",
+        "--method",
+        "ddpg-her",
+        "--epochs",
+        "2",
+        "--eval-episodes",
+        "3",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        m,
+        "--json",
+    ]));
+    assert_eq!(
+        (v["method"].as_str(), v["epochs"].as_u64()),
+        (Some("ddpg-her"), Some(2)),
+        "{v}"
+    );
+    assert_eq!(v["final_eval"]["episodes"], 3);
+    let text = std::fs::read_to_string(&model).unwrap();
+    assert!(text.contains("\"switchpush-ddpg-her-model\""));
+    let e = stdout_json(&switchpush(&[
+        "eval",
+        "--object",
+        "T",
+        "--model",
+        m,
+        "--episodes",
+        "3",
+        "--seed",
+        "7",
+        "--json",
+    ]));
+    assert_eq!(e["episodes"], 3);
+    assert!(e["selector"].as_str().unwrap().starts_with("DDPG-HER model"), "{e}");
+    // The same starts and seeds as training's final evaluation: the same rate.
+    assert_eq!(e["success_rate"], v["final_eval"]["success_rate"]);
+    let ep = stdout_json(&switchpush(&[
+        "episode",
+        "--object",
+        "T",
+        "--from",
+        "0.1,0.1,0",
+        "--model",
+        m,
+        "--json",
+    ]));
+    assert_eq!(ep["switches"], 0);
+    assert_eq!(ep["decisions"], ep["control_steps"]);
+    assert!(ep["trajectory"].as_array().unwrap().len() > 1);
+    // Another object's model, and the method without a model.
+    assert_one_line_error(
+        &switchpush(&["eval", "--object", "L", "--model", m, "--episodes", "2"]),
+        "object",
+    );
+    assert_one_line_error(
+        &switchpush(&["eval", "--object", "T", "--method", "ddpg-her", "--episodes", "2"]),
+        "--method ddpg-her: needs --model",
+    );
+    assert_one_line_error(
+        &switchpush(&["train", "--object", "T", "--method", "ddpg-her", "--resume", "--out", m]),
+        "--resume",
+    );
+}
+
+/// Issue 13: `repro` writes its runs, curves and report, and a rerun in
+/// the same directory resumes: finished runs are read back, not retrained.
+#[test]
+fn repro_writes_the_report_and_resumes_finished_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r");
+    let o = out.to_str().unwrap();
+    let args = [
+        "repro",
+        "all",
+        "--out",
+        o,
+        "--objects",
+        "T",
+        "--seeds",
+        "1",
+        "--dqn-epochs",
+        "1",
+        "--ddpg-epochs",
+        "1",
+        "--curve-episodes",
+        "2",
+    ];
+    let first = switchpush(&args);
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    for f in [
+        "plan.json",
+        "report.md",
+        "fig8/curves.csv",
+        "fig8/T-epochs.svg",
+        "fig8/T-time.svg",
+        "fig8/runs/T-sp-mpc-s1.json",
+        "fig8/runs/T-sp-pp-s1.json",
+        "fig8/runs/T-ddpg-her-s1.json",
+        "models/T-ddpg-her-s1.json",
+        "fig10/table.md",
+        "fig10/cases/T-sp-mpc-s1.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let csv = std::fs::read_to_string(out.join("fig8/curves.csv")).unwrap();
+    // A header and one epoch of each method.
+    assert_eq!(csv.lines().count(), 4, "{csv}");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for needle in ["Fig. 8", "Fig. 10", "SP-MPC", "DDPG-HER", "0.066 m", "10.4 rad"] {
+        assert!(report.contains(needle), "the report lacks {needle:?}");
+    }
+    let cases: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("fig10/cases/T-sp-mpc-s1.json")).unwrap()).unwrap();
+    assert_eq!(cases.as_array().unwrap().len(), 3);
+    // A rerun reads the runs back: byte for byte the same files.
+    let run = std::fs::read(out.join("fig8/runs/T-ddpg-her-s1.json")).unwrap();
+    let again = switchpush(&args);
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    assert_eq!(std::fs::read(out.join("fig8/runs/T-ddpg-her-s1.json")).unwrap(), run);
+    assert_eq!(std::fs::read_to_string(out.join("fig8/curves.csv")).unwrap(), csv);
+    // Another plan in the same directory is refused, naming --out.
+    let mut other = args.to_vec();
+    let last = other.len() - 1;
+    other[last] = "3";
+    assert_one_line_error(&switchpush(&other), "--out");
+}

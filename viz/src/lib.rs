@@ -342,3 +342,97 @@ pub fn episode_svg(object: &Object, episode: &switchpush_core::executor::Episode
     }
     Ok(buf)
 }
+
+/// One curve of [`curves_svg`]: a mean line and, when given, the band
+/// between a low and a high line (the spread over seeds).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Curve {
+    pub name: String,
+    /// `(x, mean, low, high)`.
+    pub points: Vec<(f64, f64, f64, f64)>,
+}
+
+const CURVE_COLOURS: [RGBColor; 4] = [
+    RGBColor(200, 30, 30),
+    RGBColor(30, 90, 200),
+    RGBColor(20, 140, 60),
+    RGBColor(150, 60, 160),
+];
+
+/// A line chart of curves (training success against steps or time): each
+/// curve's mean as a solid line and its low and high as thin lines, with a
+/// legend. `y` is drawn over [0, 1].
+pub fn curves_svg(title: &str, x_desc: &str, y_desc: &str, curves: &[Curve]) -> Result<String, VizError> {
+    let x1 = curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.0))
+        .fold(0.0f64, f64::max)
+        .max(1e-9);
+    let mut buf = String::new();
+    {
+        let root = SVGBackend::with_string(&mut buf, (720, 440)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..x1, 0.0..1.0)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc(y_desc)
+            .light_line_style(WHITE)
+            .draw()
+            .map_err(err)?;
+        for (i, c) in curves.iter().enumerate() {
+            let colour = CURVE_COLOURS[i % CURVE_COLOURS.len()];
+            for pick in [
+                |p: &(f64, f64, f64, f64)| (p.0, p.2),
+                |p: &(f64, f64, f64, f64)| (p.0, p.3),
+            ] {
+                chart
+                    .draw_series(LineSeries::new(
+                        c.points.iter().map(pick),
+                        colour.mix(0.35).stroke_width(1),
+                    ))
+                    .map_err(err)?;
+            }
+            chart
+                .draw_series(LineSeries::new(
+                    c.points.iter().map(|p| (p.0, p.1)),
+                    colour.stroke_width(2),
+                ))
+                .map_err(err)?
+                .label(c.name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::LowerRight)
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(buf)
+}
+
+#[cfg(test)]
+mod curve_tests {
+    use super::*;
+
+    #[test]
+    fn a_chart_of_curves_names_every_curve() {
+        let c = |name: &str, k: f64| Curve {
+            name: name.into(),
+            points: (0..10).map(|i| (i as f64, k * i as f64 / 10.0, 0.0, 1.0)).collect(),
+        };
+        let svg = curves_svg("T", "epoch", "success", &[c("SP-MPC", 1.0), c("DDPG-HER", 0.5)]).unwrap();
+        assert!(svg.starts_with("<svg"), "{}", &svg[..40]);
+        assert!(svg.contains("SP-MPC") && svg.contains("DDPG-HER") && svg.contains("epoch"));
+        assert!(svg.matches("<polyline").count() >= 6, "three lines per curve");
+    }
+}
