@@ -23,7 +23,7 @@ use switchpush_cell::{CellKeys, ZenohOptions, decode};
 use switchpush_core::executor::{EpisodeEnd, ExecConfig, GreedySelector};
 use switchpush_core::{Object, Pose};
 use switchpush_gateway_sim::{SimCell, SimCellConfig, free_loopback_endpoint};
-use switchpush_worker::live::{CellLink, LiveConfig, run_live_episode};
+use switchpush_worker::live::{CellLink, LiveConfig, run_live_ddpg_episode, run_live_episode};
 use zenoh::Wait;
 
 /// Runs `f` on a thread and fails the test if it takes longer than `limit`.
@@ -123,6 +123,66 @@ fn greedy_live_episode_reaches_the_goal_on_the_rapier_cell() {
     assert!(truth[0].hypot(truth[1]) < 0.015 + 0.002, "true final pose {truth:?}");
     assert!(truth[2].abs() < 0.0436 + 0.01, "true final angle {}", truth[2]);
     assert!(episode.trajectory.len() > 10);
+    cell.stop().unwrap();
+}
+
+/// Issue 13: a DDPG-HER policy on a cell: every action is one PUSH_STEP,
+/// as many as its episode budget, and the episode ends as a simulated one
+/// does.
+#[test]
+fn a_ddpg_her_policy_streams_its_actions_to_the_cell() {
+    use switchpush_core::learn::ddpg::{DdpgConfig, DdpgTrainer};
+    let endpoint = free_loopback_endpoint().unwrap();
+    let object = Object::builtin("T").unwrap();
+    let mut config = SimCellConfig::new("ddpg1", object.clone(), [0.1, 0.1, 0.0]);
+    config.pusher_lifted = true;
+    let cell = SimCell::start_with(
+        config,
+        &ZenohOptions {
+            listen: vec![endpoint.clone()],
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    // A barely trained actor: what is checked is the loop, not the skill.
+    let tiny = DdpgConfig {
+        hidden: vec![8, 8],
+        episode_steps: 12,
+        cycles_per_epoch: 1,
+        updates_per_cycle: 0,
+        test_episodes: 0,
+        ..DdpgConfig::default()
+    };
+    let mut t = DdpgTrainer::new(
+        object.clone(),
+        ExecConfig::default(),
+        tiny,
+        DdpgTrainer::default_targets(),
+        3,
+    )
+    .unwrap();
+    t.train_epoch(false).unwrap();
+    let policy = t.policy();
+    let session = controller(&endpoint);
+    let live = within(Duration::from_secs(120), move || {
+        let mut link = open_link(&session, "ddpg1");
+        run_live_ddpg_episode(
+            &mut link,
+            &object,
+            Pose::new(0.0, 0.0, 0.0),
+            &policy,
+            ExecConfig::default(),
+        )
+        .unwrap()
+    });
+    let e = &live.episode;
+    assert_eq!(e.abort_reason, None);
+    assert_eq!(e.end, switchpush_core::executor::EpisodeEnd::DecisionLimit, "{e:?}");
+    assert_eq!((e.control_steps, e.decisions, e.rounds.len()), (12, 12, 0));
+    // Every step was a command on the link, and the pusher went somewhere.
+    assert!(live.latency.count >= 12, "{:?}", live.latency);
+    assert!(e.pusher_travel > 0.0);
+    assert_eq!(e.trajectory.len(), 13);
     cell.stop().unwrap();
 }
 
