@@ -40,6 +40,8 @@ fn block_on<F: std::future::Future<Output = Result<()>>>(f: F) -> Result<()> {
 enum MethodArg {
     SpMpc,
     SpPp,
+    /// The DDPG-HER baseline (its --config holds DdpgConfig's keys).
+    DdpgHer,
 }
 
 impl MethodArg {
@@ -47,6 +49,7 @@ impl MethodArg {
         match self {
             MethodArg::SpMpc => pb::Method::SpMpc as i32,
             MethodArg::SpPp => pb::Method::SpPp as i32,
+            MethodArg::DdpgHer => pb::Method::DdpgHer as i32,
         }
     }
 }
@@ -113,7 +116,7 @@ enum TasksAction {
 
 #[derive(Subcommand)]
 enum SubmitSpec {
-    /// Train a push-point policy.
+    /// Train a push-point policy (or, with --method ddpg-her, the baseline).
     Train {
         /// Object name.
         #[arg(long)]
@@ -128,8 +131,8 @@ enum SubmitSpec {
         /// Epochs (0: until the targets are met).
         #[arg(long, default_value_t = 0)]
         epochs: u32,
-        /// A TrainConfig JSON file (plus the worker's `eval_episodes`,
-        /// `eval_seed`).
+        /// A TrainConfig JSON file (DdpgConfig's keys with --method
+        /// ddpg-her), plus the worker's `eval_episodes`, `eval_seed`.
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
         /// The model version this one continues.

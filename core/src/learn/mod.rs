@@ -80,6 +80,10 @@
 //! rule, the final evaluation, the model file) for `switchpush train` and
 //! the worker, with [`LoopHooks`] for per-epoch work and cancellation.
 //!
+//! [`ddpg`] is the paper's data-driven baseline (Sec. 4.2), DDPG with
+//! hindsight experience replay acting on the pusher directly, on the same
+//! simulator, starts and success test.
+//!
 //! Everything is deterministic for a seed; [`Trainer::save_checkpoint`] and
 //! [`Trainer::resume`] continue a run bit for bit (weights, optimizer state,
 //! replay buffer, RNG, counters, metrics).
