@@ -875,3 +875,100 @@ async fn an_epoch_without_a_loss_is_stored_and_read_back() {
     assert_eq!(json["loss"], serde_json::Value::Null);
     store.close().await;
 }
+
+/// Issue 13: a database whose model tables still have the old method
+/// CHECK (only sp_mpc and sp_pp) keeps every model version, alias and
+/// lineage when the store widens it, and then takes ddpg_her models.
+#[tokio::test]
+async fn an_older_database_keeps_its_models_when_ddpg_her_is_allowed() {
+    use sqlx::{ConnectOptions, Connection, Executor};
+    let dir = tempfile::tempdir().unwrap();
+    let new = |weights: &[u8], method: Method, parent: Option<String>| NewModelVersion {
+        object: "T".into(),
+        object_version: 1,
+        method,
+        seed: 7,
+        hyperparameters_json: "{}".into(),
+        metrics_json: "{}".into(),
+        parent_id: parent,
+        weights: weights.to_vec(),
+        expected_sha256: None,
+        task_id: None,
+        lease_id: None,
+    };
+    let (a, b) = {
+        let store = open(&dir).await;
+        let a = step("insert", store.insert_model_version(&new(b"a", Method::SpMpc, None)))
+            .await
+            .unwrap();
+        let b = step(
+            "insert",
+            store.insert_model_version(&new(b"b", Method::SpPp, Some(a.id.clone()))),
+        )
+        .await
+        .unwrap();
+        step("alias", store.set_alias(&b.id, "production")).await.unwrap();
+        store.close().await;
+        (a, b)
+    };
+    // Put the old CHECKs back, as a database from before this version has
+    // them (the same rebuild, narrowed).
+    {
+        let mut conn = sqlx::sqlite::SqliteConnectOptions::new()
+            .filename(dir.path().join("s.db"))
+            .foreign_keys(false)
+            .connect()
+            .await
+            .unwrap();
+        let schema: Vec<(String, String)> = sqlx::query_as(
+            "SELECT name, sql FROM sqlite_master WHERE type = 'table' AND name IN ('models', 'model_versions')",
+        )
+        .fetch_all(&mut conn)
+        .await
+        .unwrap();
+        assert_eq!(schema.len(), 2);
+        let mut tx = conn.begin().await.unwrap();
+        for table in ["models", "model_versions"] {
+            let sql = &schema.iter().find(|(n, _)| n == table).unwrap().1;
+            assert!(sql.contains("'ddpg_her'"), "{sql}");
+            let old = sql
+                .replacen(&format!("CREATE TABLE \"{table}\""), "CREATE TABLE old_t", 1)
+                .replacen(&format!("CREATE TABLE {table}"), "CREATE TABLE old_t", 1)
+                .replace(", 'ddpg_her'", "");
+            tx.execute(old.as_str()).await.unwrap();
+            tx.execute(format!("INSERT INTO old_t SELECT * FROM {table}").as_str())
+                .await
+                .unwrap();
+            tx.execute(format!("DROP TABLE {table}").as_str()).await.unwrap();
+            tx.execute(format!("ALTER TABLE old_t RENAME TO {table}").as_str())
+                .await
+                .unwrap();
+        }
+        tx.commit().await.unwrap();
+        let e = conn
+            .execute("UPDATE model_versions SET method = 'ddpg_her' WHERE id = 'none'; INSERT INTO models (id, object, method, created_ms) VALUES ('x', 'T', 'ddpg_her', 0)")
+            .await;
+        assert!(e.is_err(), "the old CHECK is back");
+        conn.close().await.unwrap();
+    }
+    let store = open(&dir).await;
+    assert_eq!(step("a", store.model_version(&a.id)).await.unwrap(), a);
+    let b2 = step("b", store.model_version(&b.id)).await.unwrap();
+    assert_eq!(
+        (b2.parent_id.as_str(), b2.aliases.clone()),
+        (a.id.as_str(), vec!["production".to_string()])
+    );
+    assert_eq!(step("weights", store.model_weights(&b.id)).await.unwrap(), b"b");
+    let c = step("ddpg", store.insert_model_version(&new(b"c", Method::DdpgHer, None)))
+        .await
+        .unwrap();
+    assert_eq!(c.method, Method::DdpgHer);
+    assert_eq!(step("list", store.list_models(Some("T"))).await.unwrap().len(), 3);
+    // Opening again changes nothing.
+    store.close().await;
+    let store = open(&dir).await;
+    assert_eq!(
+        step("c", store.model_version(&c.id)).await.unwrap().method,
+        Method::DdpgHer
+    );
+}
