@@ -158,7 +158,7 @@ fn train_config(a: &TrainArgs) -> Result<TrainConfig> {
     Ok(config)
 }
 
-fn bar(len: u64) -> ProgressBar {
+pub(crate) fn bar(len: u64) -> ProgressBar {
     let pb = ProgressBar::new(len);
     pb.set_style(
         ProgressStyle::with_template("{bar:24} epoch {pos}/{len} {msg} [{elapsed_precise}, ETA {eta}]")

@@ -12,7 +12,6 @@
 use super::train::TrainArgs;
 use crate::args;
 use anyhow::{Context, Result, bail};
-use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use std::io::Write;
 use switchpush_core::learn::LoopPlan;
@@ -99,12 +98,7 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         Some(path) => Some(std::fs::File::create(path).with_context(|| format!("--log {}", path.display()))?),
         None => None,
     };
-    let pb = ProgressBar::new(cap as u64);
-    pb.set_style(
-        ProgressStyle::with_template("{bar:24} epoch {pos}/{len} {msg} [{elapsed_precise}, ETA {eta}]")
-            .expect("a valid template")
-            .progress_chars("=> "),
-    );
+    let pb = super::train::bar(cap as u64);
     let out = train_ddpg(&mut trainer, &plan, &mut |_, m: &DdpgEpochMetrics| -> Result<()> {
         if let Some(f) = log.as_mut() {
             writeln!(f, "{}", serde_json::to_string(m)?).context("--log: writing")?;

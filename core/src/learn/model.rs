@@ -155,6 +155,44 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnError> 
     std::fs::rename(&tmp, path).map_err(|e| io(path, e))
 }
 
+/// Checks that `text` is a JSON document of `format` at `version` (its
+/// `format` and `version` fields), naming `what` and `origin` in the error.
+pub(crate) fn check_header(
+    text: &str,
+    origin: &str,
+    what: &'static str,
+    format_name: &str,
+    version: u32,
+) -> Result<(), LearnError> {
+    #[derive(Deserialize)]
+    struct Header {
+        format: Option<String>,
+        version: Option<u32>,
+    }
+    let format = |message: String| LearnError::Format {
+        path: origin.to_string(),
+        what,
+        message,
+    };
+    let h: Header = serde_json::from_str(text).map_err(|e| format(e.to_string()))?;
+    if h.format.as_deref() != Some(format_name) {
+        return Err(format(format!(
+            "format is {:?}, expected {format_name:?}",
+            h.format.unwrap_or_default()
+        )));
+    }
+    let found = h.version.unwrap_or(0);
+    if found != version {
+        return Err(LearnError::Version {
+            path: origin.to_string(),
+            what,
+            found,
+            supported: version,
+        });
+    }
+    Ok(())
+}
+
 impl ModelFile {
     pub(crate) fn new(
         object: &Object,
@@ -206,27 +244,7 @@ impl ModelFile {
         };
         // The header first, so a file of another kind or version gets the
         // right error rather than a missing-field one.
-        #[derive(Deserialize)]
-        struct Header {
-            format: Option<String>,
-            version: Option<u32>,
-        }
-        let h: Header = serde_json::from_str(text).map_err(|e| format(e.to_string()))?;
-        if h.format.as_deref() != Some(MODEL_FORMAT) {
-            return Err(format(format!(
-                "format is {:?}, expected {MODEL_FORMAT:?}",
-                h.format.unwrap_or_default()
-            )));
-        }
-        let version = h.version.unwrap_or(0);
-        if version != MODEL_VERSION {
-            return Err(LearnError::Version {
-                path: origin.to_string(),
-                what: "model file",
-                found: version,
-                supported: MODEL_VERSION,
-            });
-        }
+        check_header(text, origin, "model file", MODEL_FORMAT, MODEL_VERSION)?;
         let m: ModelFile = serde_json::from_str(text).map_err(|e| format(e.to_string()))?;
         m.weight_bytes(origin)?;
         Ok(m)

@@ -63,6 +63,57 @@ pub struct EvalRecord {
     pub out_of_workspace: usize,
 }
 
+impl EvalRecord {
+    /// The record of an evaluation's summary.
+    pub fn of(seed: u64, s: &eval::EvalSummary) -> EvalRecord {
+        EvalRecord {
+            seed,
+            episodes: s.episodes,
+            success_rate: s.success_rate,
+            decisions_mean: s.decisions.mean,
+            decisions_p90: s.decisions.p90,
+            path_length_mean: s.path_length.mean,
+            angle_path_mean: s.angle_path.mean,
+            switches_mean: s.switches.mean,
+            sim_time_s_mean: s.sim_time_s.mean,
+            out_of_workspace: s.out_of_workspace,
+        }
+    }
+}
+
+/// The stopping rule's held-out evaluations after an epoch (module docs,
+/// "Stopping rule"): the screen on `seed + eval_seed_offset` with at most
+/// `⌊(1 − eval_success) · n⌋` failures, then, if it passed, the full
+/// evaluation on `seed + 2 · eval_seed_offset`; `evaluate(episodes, seed,
+/// max_failures)` runs one. Returns the screen, the full evaluation and
+/// whether the full one met `stop_success`. DQN and DDPG-HER share it.
+pub(crate) fn held_out_checks(
+    t: &super::Targets,
+    seed: u64,
+    mut evaluate: impl FnMut(usize, u64, Option<usize>) -> Result<PolicyEval, LearnError>,
+) -> Result<(Option<PolicyEval>, Option<PolicyEval>, bool), LearnError> {
+    let allowed = |rate: f64, k: usize| ((1.0 - rate) * k as f64 + 1e-9).floor() as usize;
+    let pass = |e: &PolicyEval, rate: f64| !e.aborted && e.success_rate >= rate;
+    let screen = if t.screen_episodes > 0 {
+        Some(evaluate(
+            t.screen_episodes,
+            seed.wrapping_add(t.eval_seed_offset),
+            Some(allowed(t.eval_success, t.screen_episodes)),
+        )?)
+    } else {
+        None
+    };
+    if screen.is_some_and(|s| !pass(&s, t.eval_success)) {
+        return Ok((screen, None, false));
+    }
+    let full = evaluate(
+        t.eval_episodes,
+        seed.wrapping_add(t.eval_seed_offset.wrapping_mul(2)),
+        Some(allowed(t.stop_success, t.eval_episodes)),
+    )?;
+    Ok((screen, Some(full), pass(&full, t.stop_success)))
+}
+
 /// One epoch's metrics (the `--log` JSON lines).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpochMetrics {
@@ -578,33 +629,20 @@ impl Trainer {
         let t4 = Instant::now();
         if check_targets && self.progress.train_target_epoch.is_some() && self.progress.targets_met_epoch.is_none() {
             let t = self.config.targets;
-            let allowed = |rate: f64, k: usize| ((1.0 - rate) * k as f64 + 1e-9).floor() as usize;
-            let pass = |e: &PolicyEval, rate: f64| !e.aborted && e.success_rate >= rate;
-            let screened = if t.screen_episodes > 0 {
-                let s = self.evaluate_policy(
-                    t.screen_episodes,
-                    self.seed.wrapping_add(t.eval_seed_offset),
-                    Some(allowed(t.eval_success, t.screen_episodes)),
-                )?;
-                screen = Some(s);
-                self.progress.last_screen = Some(s);
-                self.note_best(&s, false)?;
-                pass(&s, t.eval_success)
-            } else {
-                true
-            };
-            if screened {
-                let e = self.evaluate_policy(
-                    t.eval_episodes,
-                    self.seed.wrapping_add(t.eval_seed_offset.wrapping_mul(2)),
-                    Some(allowed(t.stop_success, t.eval_episodes)),
-                )?;
-                full = Some(e);
-                self.progress.last_eval = Some(e);
-                self.note_best(&e, true)?;
-                if pass(&e, t.stop_success) {
-                    self.progress.targets_met_epoch = Some(self.epoch);
+            let (s, f, met) = held_out_checks(&t, self.seed, |n, seed, max| self.evaluate_policy(n, seed, max))?;
+            (screen, full) = (s, f);
+            for (e, is_full) in [(s, false), (f, true)] {
+                if let Some(e) = e {
+                    if is_full {
+                        self.progress.last_eval = Some(e);
+                    } else {
+                        self.progress.last_screen = Some(e);
+                    }
+                    self.note_best(&e, is_full)?;
                 }
+            }
+            if met {
+                self.progress.targets_met_epoch = Some(self.epoch);
             }
         }
         let eval_s = t4.elapsed().as_secs_f64();
@@ -736,19 +774,7 @@ impl Trainer {
             let e = self.exec.run_to_end(run, &mut selector)?;
             episodes.push(eval::EvalEpisode::of(start, seed, &e));
         }
-        let s = eval::summarise(&episodes);
-        Ok(EvalRecord {
-            seed,
-            episodes: s.episodes,
-            success_rate: s.success_rate,
-            decisions_mean: s.decisions.mean,
-            decisions_p90: s.decisions.p90,
-            path_length_mean: s.path_length.mean,
-            angle_path_mean: s.angle_path.mean,
-            switches_mean: s.switches.mean,
-            sim_time_s_mean: s.sim_time_s.mean,
-            out_of_workspace: s.out_of_workspace,
-        })
+        Ok(EvalRecord::of(seed, &eval::summarise(&episodes)))
     }
 
     /// The training metrics so far.

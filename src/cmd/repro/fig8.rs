@@ -110,88 +110,38 @@ pub fn train_run(
     }
     let obj = Object::builtin(object)?;
     let model_rel = format!("models/{k}.json");
-    let model_path = dir.join(&model_rel);
-    let mut curve = Vec::new();
-    let (mut best, mut best_epoch) = (-1.0f64, 0usize);
-    let epochs = epochs_of(plan, method);
-    let mut wall = 0.0;
-    let mut note = |p: CurvePoint, pb: &ProgressBar| {
-        pb.set_message(format!("{k}: epoch {} held-out {:.2}", p.epoch, p.eval_success));
-        pb.inc(1);
-        curve.push(p);
+    let mut trainer: Box<dyn CurveTrainer> = match method {
+        Method::DdpgHer => Box::new(DdpgTrainer::new(
+            obj,
+            exec_for(method),
+            ddpg_config(plan),
+            DdpgTrainer::default_targets(),
+            seed,
+        )?),
+        Method::SpMpc | Method::SpPp => Box::new(Trainer::new(obj, exec_for(method), TrainConfig::default(), seed)?),
     };
-    match method {
-        Method::DdpgHer => {
-            let mut t = DdpgTrainer::new(
-                obj,
-                exec_for(method),
-                ddpg_config(plan),
-                DdpgTrainer::default_targets(),
-                seed,
-            )?;
-            let starts = curve_starts(t.executor(), plan)?;
-            for _ in 0..epochs {
-                let m = t.train_epoch(false)?;
-                wall += m.wall_s - m.test_s - m.eval_s;
-                let policy = t.policy();
-                let exec = t.executor();
-                let ok = parallel_map(&starts, plan.threads, |&(s, sim_seed)| {
-                    ddpg::simulate_episode(exec, &policy, s, Pose::default(), sim_seed, false).map(|e| e.success)
-                })
-                .into_iter()
-                .collect::<Result<Vec<bool>, _>>()?;
-                let eval_success = ok.iter().filter(|&&b| b).count() as f64 / ok.len().max(1) as f64;
-                if eval_success >= best {
-                    best = eval_success;
-                    best_epoch = m.epoch;
-                    t.model_file(None).save(&model_path)?;
-                }
-                note(
-                    CurvePoint {
-                        epoch: m.epoch,
-                        env_steps: m.env_steps,
-                        train_wall_s: wall,
-                        train_success: m.train_success,
-                        eval_success,
-                    },
-                    pb,
-                );
-            }
+    let starts = curve_starts(trainer.exec(), plan)?;
+    let mut curve: Vec<CurvePoint> = Vec::new();
+    let (mut best, mut best_epoch, mut wall) = (-1.0f64, 0usize, 0.0);
+    for _ in 0..epochs_of(plan, method) {
+        let (epoch, env_steps, train_s, train_success) = trainer.epoch()?;
+        wall += train_s;
+        let ok = trainer.held_out(&starts, plan.threads)?;
+        let eval_success = ok.iter().filter(|&&b| b).count() as f64 / ok.len().max(1) as f64;
+        if eval_success >= best {
+            best = eval_success;
+            best_epoch = epoch;
+            trainer.save(&dir.join(&model_rel))?;
         }
-        Method::SpMpc | Method::SpPp => {
-            let mut t = Trainer::new(obj, exec_for(method), TrainConfig::default(), seed)?;
-            let starts = curve_starts(t.executor(), plan)?;
-            for _ in 0..epochs {
-                let m = t.train_epoch(false)?;
-                wall += m.wall_s - m.eval_s;
-                let policy = t.policy()?;
-                let exec = t.executor();
-                let ok = parallel_map(&starts, plan.threads, |&(s, sim_seed)| {
-                    let mut p = policy.clone();
-                    exec.start(s, Pose::default(), sim_seed, false)
-                        .and_then(|run| exec.run_to_end(run, &mut p))
-                        .map(|e| e.success)
-                })
-                .into_iter()
-                .collect::<Result<Vec<bool>, _>>()?;
-                let eval_success = ok.iter().filter(|&&b| b).count() as f64 / ok.len().max(1) as f64;
-                if eval_success >= best {
-                    best = eval_success;
-                    best_epoch = m.epoch;
-                    t.model_file(None)?.save(&model_path)?;
-                }
-                note(
-                    CurvePoint {
-                        epoch: m.epoch,
-                        env_steps: m.env_steps,
-                        train_wall_s: wall,
-                        train_success: m.train_success,
-                        eval_success,
-                    },
-                    pb,
-                );
-            }
-        }
+        pb.set_message(format!("{k}: epoch {epoch} held-out {eval_success:.2}"));
+        pb.inc(1);
+        curve.push(CurvePoint {
+            epoch,
+            env_steps,
+            train_wall_s: wall,
+            train_success,
+            eval_success,
+        });
     }
     let r = RunRecord {
         object: object.to_string(),
@@ -203,6 +153,70 @@ pub fn train_run(
     };
     write_json(&path, &r)?;
     Ok(r)
+}
+
+/// What a curve needs of a trainer, DQN or DDPG-HER.
+trait CurveTrainer {
+    fn exec(&self) -> &Executor;
+    /// One training epoch: its number, the control steps so far, its
+    /// training time (s, evaluations excluded) and its own success.
+    fn epoch(&mut self) -> Result<(usize, u64, f64, f64)>;
+    /// Greedy success on each held-out start.
+    fn held_out(&self, starts: &[(Pose, u64)], threads: usize) -> Result<Vec<bool>>;
+    fn save(&self, path: &Path) -> Result<()>;
+}
+
+impl CurveTrainer for Trainer {
+    fn exec(&self) -> &Executor {
+        self.executor()
+    }
+
+    fn epoch(&mut self) -> Result<(usize, u64, f64, f64)> {
+        let m = self.train_epoch(false)?;
+        Ok((m.epoch, m.env_steps, m.wall_s - m.eval_s, m.train_success))
+    }
+
+    fn held_out(&self, starts: &[(Pose, u64)], threads: usize) -> Result<Vec<bool>> {
+        let policy = self.policy()?;
+        let exec = self.executor();
+        Ok(parallel_map(starts, threads, |&(s, sim_seed)| {
+            let mut p = policy.clone();
+            exec.start(s, Pose::default(), sim_seed, false)
+                .and_then(|run| exec.run_to_end(run, &mut p))
+                .map(|e| e.success)
+        })
+        .into_iter()
+        .collect::<Result<Vec<bool>, _>>()?)
+    }
+
+    fn save(&self, path: &Path) -> Result<()> {
+        Ok(self.model_file(None)?.save(path)?)
+    }
+}
+
+impl CurveTrainer for DdpgTrainer {
+    fn exec(&self) -> &Executor {
+        self.executor()
+    }
+
+    fn epoch(&mut self) -> Result<(usize, u64, f64, f64)> {
+        let m = self.train_epoch(false)?;
+        Ok((m.epoch, m.env_steps, m.wall_s - m.test_s - m.eval_s, m.train_success))
+    }
+
+    fn held_out(&self, starts: &[(Pose, u64)], threads: usize) -> Result<Vec<bool>> {
+        let policy = self.policy();
+        let exec = self.executor();
+        Ok(parallel_map(starts, threads, |&(s, sim_seed)| {
+            ddpg::simulate_episode(exec, &policy, s, Pose::default(), sim_seed, false).map(|e| e.success)
+        })
+        .into_iter()
+        .collect::<Result<Vec<bool>, _>>()?)
+    }
+
+    fn save(&self, path: &Path) -> Result<()> {
+        Ok(self.model_file(None).save(path)?)
+    }
 }
 
 fn epochs_of(plan: &Plan, method: Method) -> usize {

@@ -46,10 +46,10 @@ pub struct ReproArgs {
     /// Objects [default: all four].
     #[arg(long, value_delimiter = ',')]
     objects: Option<Vec<String>>,
-    /// Epochs of each SP-MPC and SP-PP run [default: 20; 6 with --quick].
+    /// Epochs of each SP-MPC and SP-PP run [default: 20; 8 with --quick].
     #[arg(long = "dqn-epochs")]
     dqn_epochs: Option<usize>,
-    /// Epochs of each DDPG-HER run [default: 100; 15 with --quick].
+    /// Epochs of each DDPG-HER run [default: 100; 40 with --quick].
     #[arg(long = "ddpg-epochs")]
     ddpg_epochs: Option<usize>,
     /// Greedy evaluation episodes after every epoch, the curves' y
@@ -115,8 +115,8 @@ impl Plan {
                     .map(|s| s.to_string())
                     .collect()
             }),
-            dqn_epochs: a.dqn_epochs.unwrap_or(if q { 6 } else { 20 }),
-            ddpg_epochs: a.ddpg_epochs.unwrap_or(if q { 15 } else { 100 }),
+            dqn_epochs: a.dqn_epochs.unwrap_or(if q { 8 } else { 20 }),
+            ddpg_epochs: a.ddpg_epochs.unwrap_or(if q { 40 } else { 100 }),
             curve_episodes: a.curve_episodes.unwrap_or(if q { 20 } else { 30 }),
             curve_seed: 424_242,
             threads: 2,

@@ -48,8 +48,9 @@ pub struct DdpgConfig {
     pub tau: f64,
     /// Minibatch size, 1 to 4096 (default 256).
     pub batch_size: usize,
-    /// Replay capacity in transitions, 1 000 to 10⁷ (default 10⁶). Whole
-    /// episodes are kept and the oldest dropped.
+    /// Replay capacity in transitions, 1 000 to 2 × 10⁶ (default 10⁶;
+    /// about 50 bytes each). Whole episodes are kept and the oldest
+    /// dropped.
     pub replay_capacity: usize,
     /// HER's `k`: relabelled goals per real one, so a fraction
     /// `k / (k + 1)` of sampled transitions get a `future` goal; 0 to 16
@@ -181,7 +182,7 @@ impl DdpgConfig {
             return Err(bad("tau", format!("must be in (0, 1], got {}", self.tau)));
         }
         count("batch_size", self.batch_size, 1, 4096)?;
-        count("replay_capacity", self.replay_capacity, 1_000, 10_000_000)?;
+        count("replay_capacity", self.replay_capacity, 1_000, 2_000_000)?;
         count("her_k", self.her_k, 0, 16)?;
         match self.noise {
             NoiseKind::Gaussian { sigma } => {

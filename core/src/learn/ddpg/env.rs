@@ -114,6 +114,11 @@ pub fn start_point(exec: &Executor, seed: u64) -> u32 {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(21);
     let points = exec.object().push_points();
+    // An object without push points has no start: 0 is no point's id, and
+    // `start_approach` then says so.
+    if points.is_empty() {
+        return 0;
+    }
     points[rng.random_range(0..points.len())].id
 }
 

@@ -9,7 +9,7 @@
 //! is not kept: acting needs only the actor.
 
 use super::super::LearnError;
-use super::super::model::{ObjectMeta, sha256_hex, write_atomic};
+use super::super::model::{ObjectMeta, check_header, sha256_hex, write_atomic};
 use super::super::net::Mlp;
 use super::DdpgConfig;
 use super::env::{ACTIONS, Actor, OBS};
@@ -139,27 +139,13 @@ impl DdpgModelFile {
             what: "DDPG-HER model file",
             message,
         };
-        #[derive(Deserialize)]
-        struct Header {
-            format: Option<String>,
-            version: Option<u32>,
-        }
-        let h: Header = serde_json::from_str(text).map_err(|e| format(e.to_string()))?;
-        if h.format.as_deref() != Some(DDPG_MODEL_FORMAT) {
-            return Err(format(format!(
-                "format is {:?}, expected {DDPG_MODEL_FORMAT:?}",
-                h.format.unwrap_or_default()
-            )));
-        }
-        let version = h.version.unwrap_or(0);
-        if version != DDPG_MODEL_VERSION {
-            return Err(LearnError::Version {
-                path: origin.to_string(),
-                what: "DDPG-HER model file",
-                found: version,
-                supported: DDPG_MODEL_VERSION,
-            });
-        }
+        check_header(
+            text,
+            origin,
+            "DDPG-HER model file",
+            DDPG_MODEL_FORMAT,
+            DDPG_MODEL_VERSION,
+        )?;
         let m: DdpgModelFile = serde_json::from_str(text).map_err(|e| format(e.to_string()))?;
         m.config.validate()?;
         m.exec.validate()?;

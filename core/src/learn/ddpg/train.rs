@@ -5,7 +5,7 @@
 
 use super::super::model::ObjectMeta;
 use super::super::net::{Mlp, QNet, to_vec};
-use super::super::train::{EvalRecord, PolicyEval};
+use super::super::train::{EvalRecord, PolicyEval, held_out_checks};
 use super::super::{LearnError, Targets, bad};
 use super::env::{self, ACTIONS, Actor, HerStep, OBS};
 use super::her::{HerBuffer, HerEpisode};
@@ -488,6 +488,9 @@ impl DdpgTrainer {
             let t1 = Instant::now();
             if self.buffer.len() >= self.config.batch_size.min(1000) {
                 for _ in 0..self.config.updates_per_cycle {
+                    // A cycle of many large updates is long: a cancel is
+                    // seen between any two.
+                    self.check_cancel()?;
                     let (c, a, q) = self.update()?;
                     closs += c as f64;
                     aloss += a as f64;
@@ -515,33 +518,20 @@ impl DdpgTrainer {
         let (mut screen, mut full) = (None, None);
         if check_targets && self.progress.test_target_epoch.is_some() && !self.targets_met() {
             let t = self.targets;
-            let allowed = |rate: f64, k: usize| ((1.0 - rate) * k as f64 + 1e-9).floor() as usize;
-            let pass = |e: &PolicyEval, rate: f64| !e.aborted && e.success_rate >= rate;
-            let screened = if t.screen_episodes > 0 {
-                let s = self.evaluate_policy(
-                    t.screen_episodes,
-                    self.seed.wrapping_add(t.eval_seed_offset),
-                    Some(allowed(t.eval_success, t.screen_episodes)),
-                )?;
-                screen = Some(s);
-                self.progress.last_screen = Some(s);
-                self.note_best(&s, false);
-                pass(&s, t.eval_success)
-            } else {
-                true
-            };
-            if screened {
-                let e = self.evaluate_policy(
-                    t.eval_episodes,
-                    self.seed.wrapping_add(t.eval_seed_offset.wrapping_mul(2)),
-                    Some(allowed(t.stop_success, t.eval_episodes)),
-                )?;
-                full = Some(e);
-                self.progress.last_eval = Some(e);
-                self.note_best(&e, true);
-                if pass(&e, t.stop_success) {
-                    self.progress.targets_met_epoch = Some(self.epoch);
+            let (s, f, met) = held_out_checks(&t, self.seed, |n, seed, max| self.evaluate_policy(n, seed, max))?;
+            (screen, full) = (s, f);
+            for (e, is_full) in [(s, false), (f, true)] {
+                if let Some(e) = e {
+                    if is_full {
+                        self.progress.last_eval = Some(e);
+                    } else {
+                        self.progress.last_screen = Some(e);
+                    }
+                    self.note_best(&e, is_full);
                 }
+            }
+            if met {
+                self.progress.targets_met_epoch = Some(self.epoch);
             }
         }
         let eval_s = t3.elapsed().as_secs_f64();
@@ -673,19 +663,7 @@ impl DdpgTrainer {
         for (r, &(start, s)) in done.into_iter().zip(&starts) {
             out.push(eval::EvalEpisode::of(start, s, &r?));
         }
-        let s = eval::summarise(&out);
-        Ok(EvalRecord {
-            seed,
-            episodes: s.episodes,
-            success_rate: s.success_rate,
-            decisions_mean: s.decisions.mean,
-            decisions_p90: s.decisions.p90,
-            path_length_mean: s.path_length.mean,
-            angle_path_mean: s.angle_path.mean,
-            switches_mean: s.switches.mean,
-            sim_time_s_mean: s.sim_time_s.mean,
-            out_of_workspace: s.out_of_workspace,
-        })
+        Ok(EvalRecord::of(seed, &eval::summarise(&out)))
     }
 
     /// The training metrics so far.
