@@ -468,6 +468,17 @@ fn curves(events: &[TaskEvent]) -> Markup {
     }
     let series = |f: fn(&EpochMetrics) -> f64| epochs.iter().map(|m| (f64::from(m.epoch), f(m))).collect();
     let last = epochs[epochs.len() - 1];
+    // A DDPG-HER task's epochs carry no ε (tasks.proto, METHOD_DDPG_HER):
+    // their success is the greedy test's and their loss the critic's.
+    if epochs.iter().all(|m| m.epsilon.is_nan()) {
+        return html! {
+            p { "Epoch " (last.epoch) ": greedy test success " (layout::num(last.success_rate, 2)) ", critic loss " (layout::num(last.loss, 4)) " (DDPG-HER)" }
+            (chart("curves-chart", "epoch", &[
+                Series { name: "greedy test success", class: "success", points: series(|m| m.success_rate), y_range: Some((0.0, 1.0)) },
+                Series { name: "critic loss", class: "loss", points: series(|m| m.loss), y_range: None },
+            ]))
+        };
+    }
     html! {
         p { "Epoch " (last.epoch) ": training success " (layout::num(last.success_rate, 2)) ", loss " (layout::num(last.loss, 4)) ", ε " (layout::num(last.epsilon, 2)) }
         (chart("curves-chart", "epoch", &[
@@ -650,6 +661,31 @@ mod tests {
         let v = body_of(TaskKind::Evaluate, &fields_of(&[("evaluate.episodes", "many")]));
         let e = crate::rest::parse_body::<SubmitTask>(v.to_string().as_bytes()).unwrap_err();
         assert_eq!(e.field, "evaluate.episodes");
+    }
+
+    #[test]
+    fn a_ddpg_her_tasks_curves_name_its_test_success_and_show_no_epsilon() {
+        let epoch = |e: u32, epsilon: f64| TaskEvent {
+            task_id: "t".into(),
+            seq: u64::from(e),
+            unix_ms: 0,
+            attempt: 1,
+            event: EventBody::Epoch(EpochMetrics {
+                epoch: e,
+                success_rate: 0.5,
+                epsilon,
+                loss: 0.25,
+                wall_time_s: 1.0,
+            }),
+        };
+        let ddpg = curves(&[epoch(1, f64::NAN), epoch(2, f64::NAN)]).into_string();
+        assert!(
+            ddpg.contains("greedy test success") && ddpg.contains("DDPG-HER"),
+            "{ddpg}"
+        );
+        assert!(!ddpg.contains("ε"), "{ddpg}");
+        let dqn = curves(&[epoch(1, 0.5), epoch(2, 0.4)]).into_string();
+        assert!(dqn.contains("training success") && dqn.contains("ε"), "{dqn}");
     }
 
     #[test]
