@@ -15,7 +15,7 @@
 //! starts), so the same SEED gives the same labs whatever the number of
 //! cells; the drawn variation is printed with each episode.
 
-use super::common::{ExecArgs, ToleranceArgs, model_or_selector, tolerance_json};
+use super::common::{ExecArgs, ToleranceArgs, check_ddpg_method, ddpg_policy, model_or_selector, tolerance_json};
 use crate::args;
 use anyhow::{Context, Result, anyhow};
 use clap::Args;
@@ -32,7 +32,9 @@ use switchpush_core::eval::{CANONICAL_CASES, EvalConfig, starts};
 use switchpush_core::executor::Executor;
 use switchpush_core::learn::{TrainConfig, Trainer};
 use switchpush_gateway_sim::{SimCell, SimCellConfig, Variation, VariationPart, free_loopback_endpoint, park_position};
-use switchpush_worker::live::{CellLink, LatencyStats, LiveConfig, LiveEpisode, run_live_episode};
+use switchpush_worker::live::{
+    CellLink, LatencyStats, LiveConfig, LiveEpisode, LiveError, run_live_ddpg_episode, run_live_episode,
+};
 use switchpush_worker::threads::{JobPriority, spawn_job};
 
 #[derive(Args)]
@@ -133,6 +135,28 @@ struct Outcome {
     parts: Vec<[Duration; 3]>,
 }
 
+/// What pushes in an episode: a push-point selector (SP-MPC, SP-PP) or a
+/// DDPG-HER policy.
+enum Controller {
+    Select(Box<dyn switchpush_core::executor::Selector>),
+    Ddpg(switchpush_core::learn::ddpg::DdpgPolicy),
+}
+
+impl Controller {
+    fn run(
+        &mut self,
+        link: &mut CellLink,
+        object: &switchpush_core::Object,
+        goal: switchpush_core::Pose,
+        config: switchpush_core::executor::ExecConfig,
+    ) -> Result<LiveEpisode, LiveError> {
+        match self {
+            Controller::Select(sel) => run_live_episode(link, object, goal, sel.as_mut(), config),
+            Controller::Ddpg(p) => run_live_ddpg_episode(link, object, goal, p, config),
+        }
+    }
+}
+
 pub fn run(a: LiveEvalArgs) -> Result<()> {
     // Every abort is also a WARN line on stderr (RUST_LOG to see more).
     super::serve::init_tracing_or("warn");
@@ -163,14 +187,23 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
     // --planar (from the executor's flags) makes the cells planar too.
     let planar = matches!(config.relocation, switchpush_core::relocation::RelocationMode::Planar);
     config.pusher_speed = config.pusher_speed.min(a.max_speed);
-    let make_selector = |i: u64| {
-        model_or_selector(
-            a.model.as_deref(),
-            a.selector.as_deref(),
-            &object,
-            config.method,
-            a.seed + i,
-        )
+    // A DDPG-HER model (its actions stream as PUSH_STEPs), or a selector.
+    let ddpg = match &a.model {
+        Some(path) => ddpg_policy(path, &object)?,
+        None => None,
+    };
+    check_ddpg_method(&a.exec, ddpg.is_some())?;
+    let make_selector = |i: u64| -> Result<Controller> {
+        Ok(match &ddpg {
+            Some(p) => Controller::Ddpg(p.clone()),
+            None => Controller::Select(model_or_selector(
+                a.model.as_deref(),
+                a.selector.as_deref(),
+                &object,
+                config.method,
+                a.seed + i,
+            )?),
+        })
     };
     // Fail now, not on a cell thread, if the selector cannot be made.
     make_selector(0)?;
@@ -366,7 +399,7 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                             // Fresh samples after the reset.
                             std::thread::sleep(Duration::from_millis(50));
                             let mut sel = make_selector(n)?;
-                            let e = run_live_episode(&mut link, object, goal, sel.as_mut(), config)?;
+                            let e = sel.run(&mut link, object, goal, config)?;
                             let truth = cell.true_pose();
                             results
                                 .lock()
@@ -410,7 +443,7 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
                             anyhow::bail!("cell {id}: did not start");
                         }
                         let mut sel = make_selector(index as u64 + 1)?;
-                        let e = run_live_episode(&mut link, object, goal, sel.as_mut(), config);
+                        let e = sel.run(&mut link, object, goal, config);
                         let truth = cell.true_pose();
                         drop(link);
                         cell.stop().with_context(|| format!("stopping cell {id}"))?;
