@@ -14,7 +14,6 @@ use super::DdpgConfig;
 use crate::executor::{Episode, EpisodeEnd, Executor, SolveStats, TrajectoryPoint};
 use crate::geometry::{Pose, wrap_angle};
 use crate::plant::{Approach, Plant, PlantError};
-use crate::relocation::RelocationMode;
 use crate::sim::Workspace;
 use nalgebra::{Point2, Vector2};
 use rand::{RngExt, SeedableRng};
@@ -122,8 +121,10 @@ pub fn start_point(exec: &Executor, seed: u64) -> u32 {
     points[rng.random_range(0..points.len())].id
 }
 
-/// The approach to push point `id` (touching it, from above: a first
-/// placement, not a planar path).
+/// The approach to push point `id` (touching it), as the executor's first
+/// round makes it: no planned path, in the executor's relocation mode (a
+/// planar cell plans its own way around the object; §9 of
+/// docs/cell-protocol.md).
 pub fn start_approach(exec: &Executor, id: u32, radius: f64) -> Result<Approach, LearnError> {
     let pp = exec
         .object()
@@ -133,7 +134,7 @@ pub fn start_approach(exec: &Executor, id: u32, radius: f64) -> Result<Approach,
         target_body: pp.pusher_centre(radius),
         outward_body: -pp.normal,
         path_world: Vec::new(),
-        mode: RelocationMode::default(),
+        mode: exec.config().relocation,
         clearance: exec.config().approach_clearance,
     })
 }
