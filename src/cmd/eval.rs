@@ -61,16 +61,13 @@ pub fn run(a: EvalArgs) -> Result<()> {
         None => None,
     };
     check_ddpg_method(&a.exec, ddpg.is_some())?;
-    let (summary, episodes) = match &a.model {
-        Some(_) if ddpg.is_some() => {
-            let policy = ddpg.as_ref().expect("checked");
-            switchpush_core::learn::ddpg::evaluate(&exec, policy, &config, 2)?
-        }
-        Some(path) => {
+    let (summary, episodes) = match (&a.model, &ddpg) {
+        (_, Some(policy)) => switchpush_core::learn::ddpg::evaluate(&exec, policy, &config, 2)?,
+        (Some(path), None) => {
             let policy = load_policy(path, &object, exec.config().method)?;
             evaluate(&exec, &config, &mut |_| Box::new(policy.clone()))?
         }
-        None => {
+        (None, None) => {
             // Validate the selector name once before running anything.
             selector(&a.selector, &object, 0)?;
             let mut make = |seed: u64| -> Box<dyn Selector> {

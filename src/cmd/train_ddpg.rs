@@ -19,19 +19,17 @@ use switchpush_core::learn::ddpg::{DdpgConfig, DdpgEpochMetrics, DdpgTrainer, tr
 
 /// The DDPG-HER configuration the flags describe.
 pub fn ddpg_config(a: &TrainArgs) -> Result<DdpgConfig> {
+    // The file's keys over the preset's (`"preset"` in the file wins over
+    // --preset), checked by the parser a train task's JSON goes through.
     let mut c = match &a.config {
         Some(path) => {
             let text = std::fs::read_to_string(path).with_context(|| format!("--config {}", path.display()))?;
-            let base = DdpgConfig::preset(&a.preset).context("--preset: unknown preset")?;
-            let mut v = serde_json::to_value(&base)?;
-            let given: serde_json::Value =
+            let mut v: serde_json::Value =
                 serde_json::from_str(&text).with_context(|| format!("--config {}: not valid JSON", path.display()))?;
-            let (Some(m), Some(g)) = (v.as_object_mut(), given.as_object()) else {
+            let Some(m) = v.as_object_mut() else {
                 bail!("--config {}: must be a JSON object", path.display());
             };
-            for (k, x) in g {
-                m.insert(k.clone(), x.clone());
-            }
+            m.entry("preset").or_insert_with(|| a.preset.clone().into());
             DdpgConfig::from_json(&v.to_string(), &format!("--config {}", path.display()))
                 .map_err(anyhow::Error::msg)?
         }

@@ -193,6 +193,31 @@ pub(crate) fn check_header(
     Ok(())
 }
 
+/// A model file's weight bytes from their hex, checked against the
+/// recorded sha256; `what` names the file's kind in a format error.
+pub(crate) fn checked_weights(
+    hex_text: &str,
+    sha256: &str,
+    origin: &str,
+    what: &'static str,
+) -> Result<Vec<u8>, LearnError> {
+    let bytes = hex::decode(hex_text).map_err(|e| LearnError::Format {
+        path: origin.to_string(),
+        what,
+        message: format!("weights: {e}"),
+    })?;
+    let actual = sha256_hex(&bytes);
+    if !actual.eq_ignore_ascii_case(sha256) {
+        return Err(LearnError::Corrupt {
+            path: origin.to_string(),
+            what: "model weights",
+            expected: sha256.to_string(),
+            actual,
+        });
+    }
+    Ok(bytes)
+}
+
 impl ModelFile {
     pub(crate) fn new(
         object: &Object,
@@ -252,21 +277,7 @@ impl ModelFile {
 
     /// The weight bytes, checked against the recorded sha256.
     fn weight_bytes(&self, origin: &str) -> Result<Vec<u8>, LearnError> {
-        let bytes = hex::decode(&self.weights).map_err(|e| LearnError::Format {
-            path: origin.to_string(),
-            what: "model file",
-            message: format!("weights: {e}"),
-        })?;
-        let actual = sha256_hex(&bytes);
-        if !actual.eq_ignore_ascii_case(&self.weights_sha256) {
-            return Err(LearnError::Corrupt {
-                path: origin.to_string(),
-                what: "model weights",
-                expected: self.weights_sha256.clone(),
-                actual,
-            });
-        }
-        Ok(bytes)
+        checked_weights(&self.weights, &self.weights_sha256, origin, "model file")
     }
 
     /// The network (weights checked).

@@ -9,7 +9,7 @@
 //! is not kept: acting needs only the actor.
 
 use super::super::LearnError;
-use super::super::model::{ObjectMeta, check_header, sha256_hex, write_atomic};
+use super::super::model::{ObjectMeta, check_header, checked_weights, sha256_hex, write_atomic};
 use super::super::net::Mlp;
 use super::DdpgConfig;
 use super::env::{ACTIONS, Actor, OBS};
@@ -155,20 +155,7 @@ impl DdpgModelFile {
 
     /// The actor (weights checked against their sha256 and the shape).
     pub fn network(&self, origin: &str) -> Result<Mlp, LearnError> {
-        let bytes = hex::decode(&self.weights).map_err(|e| LearnError::Format {
-            path: origin.to_string(),
-            what: "DDPG-HER model file",
-            message: format!("weights: {e}"),
-        })?;
-        let actual = sha256_hex(&bytes);
-        if !actual.eq_ignore_ascii_case(&self.weights_sha256) {
-            return Err(LearnError::Corrupt {
-                path: origin.to_string(),
-                what: "model weights",
-                expected: self.weights_sha256.clone(),
-                actual,
-            });
-        }
+        let bytes = checked_weights(&self.weights, &self.weights_sha256, origin, "DDPG-HER model file")?;
         let mlp = Mlp::from_bytes(&self.actor.layer_sizes, &bytes)?;
         if mlp.inputs() != OBS || mlp.outputs() != ACTIONS {
             return Err(LearnError::Network(format!(

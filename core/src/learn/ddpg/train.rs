@@ -219,13 +219,8 @@ pub(crate) fn simulate(
             her.actions.push(a);
         }
     }
-    // The last state has no action; a state seen twice (a settle that
-    // missed) keeps one copy per action.
+    // One state per action and the final one (`run_episode_observed`).
     her.out_of_workspace = episode.end == crate::executor::EpisodeEnd::OutOfWorkspace;
-    if her.poses.len() != her.actions.len() + 1 {
-        her.poses.truncate(her.actions.len() + 1);
-        her.pushers.truncate(her.actions.len() + 1);
-    }
     Ok((episode, her))
 }
 
