@@ -1,96 +1,192 @@
-//! Benchmark of one MPC solve (eq. 10, N = 10) for the T object's push point
-//! 3 with the motion cone and an active MCR, from a fixed state. The solver
-//! is built once; every iteration only updates data and solves.
+//! One MPC step (eq. 10, N = 10): the fast path (condensed active-set QP,
+//! with its SQP when the MCR binds) against clarabel, on the same problems.
 //!
-//! Besides criterion's figures it prints the median and p99 of the
-//! controller's own `Instant`-timed `solve_time` over 2000 solves and the
-//! mean interior-point iteration count.
+//! The problems are closed loops: for the T and L objects, every push point
+//! and the paper's three canonical starts (position (0.1, 0.1, 0), angle
+//! (0, 0, −π/2), combined (−0.1, 0.1, −3π/4), to the origin), the controller
+//! pushes for 40 steps on eq. 2's exact (nonlinear) model within the round's
+//! MCR. The recorded states are then replayed through a fresh controller of
+//! each solver, so that each warm-starts from its own previous plan as in
+//! use, and every solve is timed with the controller's own `solve_time`.
 //!
-//! Two cases: the CoM at (0.1, 0.1, 0) with the target at the origin, where
-//! point 3 (bottom face, normal +y) cannot help and the optimum is u = 0 with
-//! the sticking constraints active; and (0.03, −0.12, 0.2), where the push is
-//! productive and the first input saturates.
+//! It prints, for each solver, the median, p99 and maximum of those times,
+//! the ratio of the medians, how many solves the fast path handed to
+//! clarabel, and the largest difference of the first inputs; criterion then
+//! times a pass over all problems with each solver.
 //!
-//! Run: `cargo bench -p switchpush-core --bench mpc`.
+//! Run: `cargo bench --workspace --bench mpc`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::Point2;
+use nalgebra::{Point2, Vector2};
 use std::hint::black_box;
 use std::time::Duration;
-use switchpush_core::mpc::{MpcConfig, MpcController};
+use switchpush_core::mpc::{MpcConfig, MpcController, MpcSolver};
 use switchpush_core::{Mcr, McrParams, Object};
 
-/// The benchmark's case: the T object's push point 3, from the CoM at
-/// `start` to the origin, with the round's MCR.
-fn setup_from(start: [f64; 3]) -> (MpcController, [f64; 3], [f64; 3], Mcr) {
-    let object = Object::builtin("T").expect("builtin T object");
-    let pp = *object.push_point(3).expect("T has push point 3");
-    let c = pp.position - object.com();
-    let ls = object.limit_surface();
-    let mpc = MpcController::new(MpcConfig::default(), c, pp.normal, ls).expect("MPC setup");
-    let com = start;
-    let target = [0.0, 0.0, 0.0];
-    let mcr = Mcr::for_round(
-        Point2::new(com[0], com[1]),
-        Point2::new(target[0], target[1]),
-        &McrParams::default(),
-    );
-    (mpc, com, target, mcr)
+/// One closed loop: the contact, the MCR and the states to solve from.
+struct Case {
+    c: Vector2<f64>,
+    n: Vector2<f64>,
+    object: Object,
+    mcr: Mcr,
+    states: Vec<[f64; 3]>,
 }
 
-fn report_own_timing(label: &str, start: [f64; 3]) {
-    let (mut mpc, com, target, mcr) = setup_from(start);
-    // Warm-up.
-    for _ in 0..200 {
-        mpc.solve(com, target, &mcr).expect("solve");
+const TARGET: [f64; 3] = [0.0, 0.0, 0.0];
+
+fn controller(case: &Case, solver: MpcSolver) -> MpcController {
+    controller_with(
+        case,
+        MpcConfig {
+            solver,
+            ..MpcConfig::default()
+        },
+    )
+}
+
+fn controller_with(case: &Case, config: MpcConfig) -> MpcController {
+    MpcController::new(config, case.c, case.n, case.object.limit_surface()).expect("MPC setup")
+}
+
+fn cases() -> Vec<Case> {
+    let starts = [
+        [0.1, 0.1, 0.0],
+        [0.0, 0.0, -std::f64::consts::FRAC_PI_2],
+        [-0.1, 0.1, -3.0 * std::f64::consts::FRAC_PI_4],
+    ];
+    let mut out = Vec::new();
+    for name in ["T", "L"] {
+        let object = Object::builtin(name).expect("builtin object");
+        for pp in object.push_points() {
+            for start in starts {
+                let c = pp.position - object.com();
+                let mcr = Mcr::for_round(
+                    Point2::new(start[0], start[1]),
+                    Point2::new(TARGET[0], TARGET[1]),
+                    &McrParams::default(),
+                );
+                let mut case = Case {
+                    c,
+                    n: pp.normal,
+                    object: object.clone(),
+                    mcr,
+                    states: Vec::new(),
+                };
+                let mut mpc = controller(&case, MpcSolver::Clarabel);
+                let b = mpc.b_matrix();
+                let mut x = start;
+                for _ in 0..40 {
+                    case.states.push(x);
+                    let Ok(sol) = mpc.solve(x, TARGET, &case.mcr) else {
+                        break;
+                    };
+                    // Eq. 2 exactly: the body-frame motion rotated by θ.
+                    let d = b * sol.u[0];
+                    let (sn, cs) = x[2].sin_cos();
+                    x = [x[0] + cs * d.x - sn * d.y, x[1] + sn * d.x + cs * d.y, x[2] + d.z];
+                }
+                out.push(case);
+            }
+        }
     }
-    let n = 2000;
-    let mut times: Vec<Duration> = Vec::with_capacity(n);
-    let mut iters = 0u64;
-    let mut status = String::new();
-    let mut first_u = None;
-    for _ in 0..n {
-        let sol = mpc.solve(com, target, &mcr).expect("solve");
-        times.push(sol.solve_time);
-        iters += u64::from(sol.iterations);
-        first_u.get_or_insert(sol.u[0]);
-        status = sol.status;
+    out
+}
+
+/// Replays every case through a fresh controller of `solver`; returns the
+/// solve times, the first inputs and the solves clarabel answered.
+fn replay(cases: &[Case], solver: MpcSolver) -> (Vec<Duration>, Vec<Vector2<f64>>, usize) {
+    let (mut times, mut firsts, mut clarabel) = (Vec::new(), Vec::new(), 0);
+    for case in cases {
+        let mut mpc = controller(case, solver);
+        for &x in &case.states {
+            let sol = mpc.solve(x, TARGET, &case.mcr).expect("solve");
+            times.push(sol.solve_time);
+            firsts.push(sol.u[0]);
+            clarabel += (sol.solver == MpcSolver::Clarabel) as usize;
+        }
     }
-    times.sort();
-    let median = times[n / 2];
-    let p99 = times[(n * 99) / 100];
-    let u0 = first_u.unwrap_or_default();
-    eprintln!(
-        "mpc own timing [{label}] over {n} solves: median {:.1} µs, p99 {:.1} µs, max {:.1} µs, mean iterations {:.2}, status {status}, u0 = ({:.5}, {:.5})",
-        median.as_secs_f64() * 1e6,
-        p99.as_secs_f64() * 1e6,
-        times[n - 1].as_secs_f64() * 1e6,
-        iters as f64 / n as f64,
-        u0.x,
-        u0.y,
-    );
+    (times, firsts, clarabel)
+}
+
+/// Both solvers on the same linearisations (`cross_check`, clarabel at
+/// 10⁻¹¹): the largest first-input difference (m), the largest relative cost
+/// difference, and how many problems the fast path handed over.
+fn agreement(cases: &[Case]) -> (f64, f64, usize) {
+    let (mut du, mut dj, mut handed) = (0.0f64, 0.0f64, 0);
+    for case in cases {
+        let config = MpcConfig {
+            tol: 1e-11,
+            ..MpcConfig::default()
+        };
+        let mut mpc = controller_with(case, config);
+        for &x in &case.states {
+            let check = mpc.cross_check(x, TARGET, &case.mcr).expect("solve");
+            match (&check.fast, check.fast_cost) {
+                (Ok(fast), Some(jf)) => {
+                    du = du.max((fast.u[0] - check.clarabel.u[0]).norm());
+                    // Positive: the fast path's plan costs more than clarabel's.
+                    let rel = (jf - check.clarabel_cost) / check.clarabel_cost.abs().max(1.0);
+                    dj = dj.max(rel);
+                }
+                _ => handed += 1,
+            }
+        }
+    }
+    (du, dj, handed)
+}
+
+fn quantile(sorted: &[Duration], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize].as_secs_f64() * 1e6
 }
 
 fn bench_mpc(c: &mut Criterion) {
-    report_own_timing("spec: T pp3 from (0.1, 0.1, 0)", [0.1, 0.1, 0.0]);
-    // A case where push point 3 is productive (the target is ahead of the
-    // push, off to one side), so the plan is non-trivial.
-    report_own_timing("T pp3 from (0.03, -0.12, 0.2)", [0.03, -0.12, 0.2]);
-    for (name, start) in [
-        ("mpc_solve_t_pp3_n10", [0.1, 0.1, 0.0]),
-        ("mpc_solve_t_pp3_n10_pushing", [0.03, -0.12, 0.2]),
+    let cases = cases();
+    // Warm-up, then the figures.
+    let _ = replay(&cases, MpcSolver::ActiveSet);
+    let _ = replay(&cases, MpcSolver::Clarabel);
+    let (mut fast, fast_u, handed) = replay(&cases, MpcSolver::ActiveSet);
+    let (mut refr, ref_u, _) = replay(&cases, MpcSolver::Clarabel);
+    fast.sort();
+    refr.sort();
+    let replay_du = fast_u
+        .iter()
+        .zip(&ref_u)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+    let (du, dj, cross_handed) = agreement(&cases);
+    let report = |label: &str, t: &[Duration]| {
+        eprintln!(
+            "mpc step [{label}] over {} solves: median {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+            t.len(),
+            quantile(t, 0.5),
+            quantile(t, 0.99),
+            quantile(t, 1.0)
+        );
+    };
+    report("fast path", &fast);
+    report("clarabel", &refr);
+    eprintln!(
+        "mpc step: clarabel/fast median ratio {:.1}; the fast path handed {handed} of {} solves to clarabel; the two closed loops' first inputs differ by at most {replay_du:.2e} m",
+        quantile(&refr, 0.5) / quantile(&fast, 0.5),
+        fast.len()
+    );
+    eprintln!(
+        "mpc step, same linearisations (clarabel at 1e-11): first inputs differ by at most {du:.2e} m, costs by at most {dj:.2e} relative; {cross_handed} handed to clarabel"
+    );
+
+    for (name, solver) in [
+        ("mpc_step_pass_fast", MpcSolver::ActiveSet),
+        ("mpc_step_pass_clarabel", MpcSolver::Clarabel),
     ] {
-        let (mut mpc, com, target, mcr) = setup_from(start);
         c.bench_function(name, |b| {
-            b.iter(|| {
-                let sol = mpc
-                    .solve(black_box(com), black_box(target), black_box(&mcr))
-                    .expect("solve");
-                black_box(sol.u[0])
-            })
+            b.iter(|| black_box(replay(black_box(&cases), solver).0.len()));
         });
     }
 }
 
-criterion_group!(benches, bench_mpc);
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(10).measurement_time(Duration::from_secs(10));
+    targets = bench_mpc
+}
 criterion_main!(benches);

@@ -134,6 +134,10 @@ impl Selector for RandomSelector {
 /// The model-based oracle: simulates one round from every feasible point
 /// with the executor's model (no noise, its current μ_c and h, the measured
 /// pose) and takes the point whose round ends closest to the goal.
+///
+/// The look-aheads are independent, so they run in parallel on rayon's
+/// pool; the choice does not depend on the order they finish in (the
+/// lowest cost wins, ties to the object's earlier point, as in a loop).
 pub struct GreedySelector;
 
 impl Selector for GreedySelector {
@@ -141,13 +145,22 @@ impl Selector for GreedySelector {
         "greedy".into()
     }
     fn select(&mut self, state: &DecisionState<'_>, exec: &Executor) -> Result<u32, ExecError> {
+        use rayon::prelude::*;
+        let ids: Vec<u32> = state
+            .feasible_ids()
+            .into_iter()
+            .filter(|&id| exec.reachable(state, id))
+            .collect();
+        let costs: Vec<Result<f64, ExecError>> = ids
+            .par_iter()
+            .map(|&id| {
+                let end = exec.lookahead_with(state.pose, state.goal, id, state.model)?;
+                Ok(exec.error(&end, &state.goal))
+            })
+            .collect();
         let mut best: Option<(f64, u32)> = None;
-        for id in state.feasible_ids() {
-            if !exec.reachable(state, id) {
-                continue;
-            }
-            let end = exec.lookahead_with(state.pose, state.goal, id, state.model)?;
-            let cost = exec.error(&end, &state.goal);
+        for (&id, cost) in ids.iter().zip(costs) {
+            let cost = cost?;
             if best.is_none_or(|(c, _)| cost < c) {
                 best = Some((cost, id));
             }

@@ -5,7 +5,7 @@
 use switchpush_core::executor::{
     EpisodeEnd, ExecConfig, Executor, FixedSelector, GreedySelector, Method, RandomSelector, RoundEnd,
 };
-use switchpush_core::mpc::StickingConstraint;
+use switchpush_core::mpc::{MpcSolver, StickingConstraint};
 use switchpush_core::relocation::RelocationMode;
 use switchpush_core::sim::PoseNoise;
 use switchpush_core::{Object, Pose};
@@ -41,6 +41,40 @@ fn canonical_cases_succeed_for_every_object_with_greedy_sp_mpc() {
                 assert!(e.decisions <= 10, "{} {case}: {} decisions", object.name(), e.decisions);
                 assert_eq!(e.rounds.last().unwrap().end, RoundEnd::Goal);
             }
+        }
+    }
+}
+
+/// The fast MPC path loses no success: every canonical case of every object
+/// succeeds with clarabel on every step as with the default solver, the
+/// fast path answers every solve of the default's episodes, and the two
+/// end within the success tolerances of each other.
+#[test]
+fn the_fast_mpc_path_and_clarabel_succeed_on_the_same_canonical_cases() {
+    for object in Object::builtins() {
+        for (case, start) in CANONICAL {
+            let run = |solver| {
+                let mut config = ExecConfig::default();
+                config.mpc.solver = solver;
+                let exec = Executor::new(object.clone(), config).unwrap();
+                exec.run_episode(pose(start), Pose::default(), &mut GreedySelector, 0)
+                    .unwrap()
+            };
+            let (fast, reference) = (run(MpcSolver::ActiveSet), run(MpcSolver::Clarabel));
+            assert!(fast.success && reference.success, "{} {case}", object.name());
+            assert_eq!(
+                fast.mpc_solve_us.clarabel,
+                0,
+                "{} {case}: the fast path handed over",
+                object.name()
+            );
+            assert_eq!(reference.mpc_solve_us.clarabel, reference.mpc_solve_us.count);
+            let (f, r) = (fast.final_pose, reference.final_pose);
+            assert!(
+                (f[0] - r[0]).hypot(f[1] - r[1]) < 0.03,
+                "{} {case}: {f:?} vs {r:?}",
+                object.name()
+            );
         }
     }
 }
@@ -154,7 +188,10 @@ fn solver_failure_ends_the_round_without_panicking() {
         max_decisions: 3,
         ..ExecConfig::default()
     };
-    config.mpc.max_iter = 1; // the interior-point method cannot converge in one iteration
+    // clarabel on every step, and its interior-point method cannot converge
+    // in one iteration.
+    config.mpc.solver = MpcSolver::Clarabel;
+    config.mpc.max_iter = 1;
     let exec = Executor::new(object, config).unwrap();
     let start = Pose::new(0.1, 0.1, 0.0);
     let e = exec

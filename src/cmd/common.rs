@@ -12,7 +12,7 @@ use switchpush_core::Object;
 use switchpush_core::executor::{ExecConfig, FixedSelector, GreedySelector, Method, RandomSelector, Selector};
 use switchpush_core::learn::QPolicy;
 use switchpush_core::learn::ddpg::{DdpgModelFile, DdpgPolicy};
-use switchpush_core::mpc::StickingConstraint;
+use switchpush_core::mpc::{MpcSolver, StickingConstraint};
 use switchpush_core::relocation::RelocationMode;
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -32,6 +32,14 @@ enum ConeArg {
     Friction,
 }
 
+#[derive(Clone, Copy, ValueEnum)]
+enum SolverArg {
+    /// The condensed active-set QP, clarabel when it gives no clean answer.
+    ActiveSet,
+    /// clarabel on every step (the reference).
+    Clarabel,
+}
+
 /// How episodes are run.
 #[derive(Args)]
 pub struct ExecArgs {
@@ -40,6 +48,9 @@ pub struct ExecArgs {
     /// Sticking constraint in the MPC.
     #[arg(long, value_enum, default_value = "motion")]
     cone: ConeArg,
+    /// The MPC's solver (docs/control.md, "Two solvers, one problem").
+    #[arg(long = "mpc-solver", value_enum, default_value = "active-set")]
+    mpc_solver: SolverArg,
     /// A pusher that cannot lift: relocations go around the object.
     #[arg(long)]
     planar: bool,
@@ -82,6 +93,10 @@ impl ExecArgs {
         config.mpc.sticking = match self.cone {
             ConeArg::Motion => StickingConstraint::MotionCone,
             ConeArg::Friction => StickingConstraint::FrictionCone,
+        };
+        config.mpc.solver = match self.mpc_solver {
+            SolverArg::ActiveSet => MpcSolver::ActiveSet,
+            SolverArg::Clarabel => MpcSolver::Clarabel,
         };
         config.sim.mu_c = self.mu_c;
         config.mpc.mu_c = self.mu_c;

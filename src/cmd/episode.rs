@@ -105,7 +105,7 @@ pub fn episode_json(e: &Episode, trajectory: bool) -> serde_json::Value {
         "pusher_travel": e.pusher_travel,
         "sim_time_s": e.sim_time_s,
         "wall_time_s": e.wall_time_s,
-        "mpc_solve_us": {"median": e.mpc_solve_us.median, "max": e.mpc_solve_us.max},
+        "mpc_solve_us": {"median": e.mpc_solve_us.median, "max": e.mpc_solve_us.max, "count": e.mpc_solve_us.count, "clarabel": e.mpc_solve_us.clarabel},
         "final_pose": e.final_pose,
         "goal": e.goal,
         "rounds": e.rounds.iter().map(|r| json!({

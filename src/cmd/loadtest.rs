@@ -2,10 +2,23 @@
 //!
 //! Two phases: many concurrent SDK clients calling Plan for a fixed time
 //! (calls per second and latency percentiles), then a burst of submitted
-//! tasks, after which every task id must be listed exactly once. Without
-//! `--server` it starts its own server (no worker, so the tasks stay queued)
-//! on 127.0.0.1 ephemeral ports with a temporary database, and stops it at
-//! the end. All traffic stays on loopback.
+//! tasks, after which every task id must be listed exactly once.
+//!
+//! Plan is measured separately for each kind of call (`--plan`), because
+//! their costs differ by an order of magnitude:
+//! - `fixed`: the push point is given, so a call is one MPC solve (a user's
+//!   own control loop, every step);
+//! - `model`: a learned model chooses the point (one Q-network forward
+//!   pass), then one MPC solve;
+//! - `greedy`: the greedy selector simulates a round from every feasible
+//!   point (in parallel) before the solve.
+//!
+//! Without `--server` it starts its own server on 127.0.0.1 ephemeral ports
+//! with a temporary database, and stops it at the end; for the `model` kind
+//! it first trains an SP-MPC model of T there with an in-process worker
+//! (about a second), which it stops before the load begins, so the
+//! submitted tasks stay queued. With `--server`, the `model` kind needs
+//! `--model`. All traffic stays on loopback.
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -33,6 +46,35 @@ pub struct LoadtestArgs {
     /// Concurrent submitters in the second phase.
     #[arg(long = "submitters", default_value_t = 32)]
     submitters: usize,
+    /// The kinds of Plan call to measure, each for --seconds, comma
+    /// separated: fixed, model, greedy.
+    #[arg(long, value_delimiter = ',', default_value = "fixed,model,greedy")]
+    plan: Vec<PlanKind>,
+    /// The model (version id or alias of T) for the `model` kind; without
+    /// --server one is trained in-process when this is left out.
+    #[arg(long)]
+    model: Option<String>,
+}
+
+/// A kind of Plan call.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlanKind {
+    /// A given push point: one MPC solve.
+    Fixed,
+    /// A learned model chooses the point.
+    Model,
+    /// The greedy selector chooses the point.
+    Greedy,
+}
+
+impl PlanKind {
+    fn name(self) -> &'static str {
+        match self {
+            PlanKind::Fixed => "fixed",
+            PlanKind::Model => "model",
+            PlanKind::Greedy => "greedy",
+        }
+    }
 }
 
 pub fn run(a: LoadtestArgs) -> Result<()> {
@@ -44,6 +86,12 @@ pub fn run(a: LoadtestArgs) -> Result<()> {
     }
     if a.submitters == 0 || a.submitters > 4096 {
         bail!("--submitters: must be 1 to 4096, got {}", a.submitters);
+    }
+    if a.plan.is_empty() {
+        bail!("--plan: name at least one of fixed, model, greedy");
+    }
+    if a.server.is_some() && a.plan.contains(&PlanKind::Model) && a.model.is_none() {
+        bail!("--model: the `model` kind of --plan needs a model of T on --server (or leave `model` out of --plan)");
     }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -71,70 +119,18 @@ async fn load(a: LoadtestArgs) -> Result<()> {
     };
     let first = connect(&url, &a.token).await?;
 
-    // Phase 1: Plan. A fixed push point (#3 of T) so that each call is one
-    // MPC solve, the path a user's own control loop takes every step.
-    let request = pb::PlanRequest {
-        object: "T".into(),
-        object_version: 1,
-        pose: Some(pb::Pose {
-            x: 0.03,
-            y: -0.12,
-            theta: 0.2,
-        }),
-        goal: Some(pb::Pose {
-            x: 0.0,
-            y: 0.0,
-            theta: 0.0,
-        }),
-        model: String::new(),
-        push_point: 3,
+    // Phase 1: Plan, each kind for --seconds.
+    let model = match (&a.model, a.plan.contains(&PlanKind::Model)) {
+        (Some(m), _) => m.clone(),
+        (None, true) => match &server {
+            Some((_, _, dir)) => train_model(&url, &a.token, &first, dir).await?,
+            None => String::new(),
+        },
+        (None, false) => String::new(),
     };
-    first.plan(request.clone()).await.context("a first Plan call")?;
-    let deadline = Instant::now() + Duration::from_secs_f64(a.seconds);
-    let mut workers = Vec::new();
-    for _ in 0..a.clients {
-        let client = connect(&url, &a.token).await?;
-        let req = request.clone();
-        workers.push(tokio::spawn(async move {
-            let mut lat = Vec::new();
-            let mut errors = 0usize;
-            while Instant::now() < deadline {
-                let t = Instant::now();
-                match client.plan(req.clone()).await {
-                    Ok(_) => lat.push(t.elapsed()),
-                    Err(_) => errors += 1,
-                }
-            }
-            (lat, errors)
-        }));
+    for &kind in &a.plan {
+        plan_phase(&a, &url, &first, kind, &model).await?;
     }
-    let start = Instant::now();
-    let mut lat = Vec::new();
-    let mut errors = 0;
-    for w in workers {
-        let (l, e) = w.await?;
-        lat.extend(l);
-        errors += e;
-    }
-    let elapsed = start.elapsed().as_secs_f64();
-    lat.sort();
-    let pct = |p: f64| {
-        lat.get(((lat.len() as f64 * p) as usize).min(lat.len().saturating_sub(1)))
-            .copied()
-    };
-    let ms = |d: Option<Duration>| d.map_or(f64::NAN, |d| d.as_secs_f64() * 1e3);
-    println!(
-        "plan: {} clients, {} calls in {:.1} s = {:.0} calls/s; latency p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms; {} errors",
-        a.clients,
-        lat.len(),
-        elapsed,
-        lat.len() as f64 / elapsed,
-        ms(pct(0.5)),
-        ms(pct(0.9)),
-        ms(pct(0.99)),
-        ms(lat.last().copied()),
-        errors
-    );
 
     // Phase 2: submit tasks, then list them all back.
     if a.tasks > 0 {
@@ -200,6 +196,130 @@ async fn load(a: LoadtestArgs) -> Result<()> {
         std::fs::remove_dir_all(&dir).ok();
     }
     Ok(())
+}
+
+/// The Plan request of a kind: T at (0.03, −0.12, 0.2) to the origin.
+fn plan_request(kind: PlanKind, model: &str) -> pb::PlanRequest {
+    pb::PlanRequest {
+        object: "T".into(),
+        object_version: 1,
+        pose: Some(pb::Pose {
+            x: 0.03,
+            y: -0.12,
+            theta: 0.2,
+        }),
+        goal: Some(pb::Pose {
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+        }),
+        model: if kind == PlanKind::Model {
+            model.into()
+        } else {
+            String::new()
+        },
+        // Point 3 of T for the fixed kind; 0 = choose.
+        push_point: if kind == PlanKind::Fixed { 3 } else { 0 },
+    }
+}
+
+/// `--clients` clients calling Plan of one kind for `--seconds`; prints
+/// calls/s and latency percentiles.
+async fn plan_phase(a: &LoadtestArgs, url: &str, first: &Client, kind: PlanKind, model: &str) -> Result<()> {
+    let request = plan_request(kind, model);
+    first
+        .plan(request.clone())
+        .await
+        .with_context(|| format!("a first Plan call ({})", kind.name()))?;
+    let deadline = Instant::now() + Duration::from_secs_f64(a.seconds);
+    let mut workers = Vec::new();
+    for _ in 0..a.clients {
+        let client = connect(url, &a.token).await?;
+        let req = request.clone();
+        workers.push(tokio::spawn(async move {
+            let mut lat = Vec::new();
+            let mut errors = 0usize;
+            while Instant::now() < deadline {
+                let t = Instant::now();
+                match client.plan(req.clone()).await {
+                    Ok(_) => lat.push(t.elapsed()),
+                    Err(_) => errors += 1,
+                }
+            }
+            (lat, errors)
+        }));
+    }
+    let start = Instant::now();
+    let mut lat = Vec::new();
+    let mut errors = 0;
+    for w in workers {
+        let (l, e) = w.await?;
+        lat.extend(l);
+        errors += e;
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    lat.sort();
+    let pct = |p: f64| {
+        lat.get(((lat.len() as f64 * p) as usize).min(lat.len().saturating_sub(1)))
+            .copied()
+    };
+    let ms = |d: Option<Duration>| d.map_or(f64::NAN, |d| d.as_secs_f64() * 1e3);
+    println!(
+        "plan[{}]: {} clients, {} calls in {:.1} s = {:.0} calls/s; latency p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms; {} errors",
+        kind.name(),
+        a.clients,
+        lat.len(),
+        elapsed,
+        lat.len() as f64 / elapsed,
+        ms(pct(0.5)),
+        ms(pct(0.9)),
+        ms(pct(0.99)),
+        ms(lat.last().copied()),
+        errors
+    );
+    Ok(())
+}
+
+/// Trains an SP-MPC model of T on the in-process server with an
+/// in-process worker, which stops once the task has ended; returns the
+/// model version.
+async fn train_model(url: &str, token: &Option<String>, client: &Client, dir: &std::path::Path) -> Result<String> {
+    let mut w = switchpush_worker::WorkerConfig::new(url);
+    w.token = token.clone();
+    w.worker_id = "loadtest-trainer".into();
+    w.poll_interval = Duration::from_millis(100);
+    w.work_dir = dir.join("worker");
+    w.eval_episodes = 20;
+    let (stop, rx) = tokio::sync::oneshot::channel::<()>();
+    let worker = tokio::spawn(switchpush_worker::run(w, async move {
+        let _ = rx.await;
+    }));
+    let task = client
+        .submit_train(pb::TrainSpec {
+            object: "T".into(),
+            method: pb::Method::SpMpc as i32,
+            seed: 1,
+            ..Default::default()
+        })
+        .await
+        .context("submitting the model's train task")?;
+    let done = client
+        .wait_for_task(&task.id, Duration::from_secs(600))
+        .await
+        .context("training the model for the `model` kind")?;
+    let _ = stop.send(());
+    worker
+        .await
+        .context("the in-process worker")?
+        .context("the in-process worker")?;
+    if done.model_version.is_empty() {
+        bail!(
+            "training the model for the `model` kind ended {:?} without a model: {}",
+            done.state(),
+            done.error
+        );
+    }
+    Ok(done.model_version)
 }
 
 async fn connect(url: &str, token: &Option<String>) -> Result<Client> {

@@ -35,7 +35,7 @@ use crate::geometry::{Pose, wrap_angle};
 use crate::limit_surface::LimitSurface;
 use crate::mcr::Mcr;
 use crate::model_check::ModelCheck;
-use crate::mpc::MpcController;
+use crate::mpc::{MpcController, MpcSolver};
 use crate::object::{Object, PushPoint};
 use crate::plant::{Approach, Plant, PlantError, Settled};
 use crate::relocation::{self, RelocationMode};
@@ -85,6 +85,8 @@ pub struct EpisodeRun<P: Plant = Simulator> {
     end: Option<EpisodeEnd>,
     trajectory: Vec<TrajectoryPoint>,
     solve_times: Vec<Duration>,
+    /// Solves clarabel answered.
+    clarabel_solves: usize,
     control_steps: usize,
     sim_time: f64,
     pusher_travel: f64,
@@ -392,6 +394,7 @@ impl Executor {
             end: None,
             trajectory: Vec::new(),
             solve_times: Vec::new(),
+            clarabel_solves: 0,
             control_steps: 0,
             sim_time: 0.0,
             pusher_travel: 0.0,
@@ -544,7 +547,7 @@ impl Executor {
             pusher_travel: run.pusher_travel,
             sim_time_s: run.sim_time,
             wall_time_s: run.wall.elapsed().as_secs_f64(),
-            mpc_solve_us: SolveStats::from(&mut times),
+            mpc_solve_us: SolveStats::from(&mut times, run.clarabel_solves),
             final_pose: run.plant.truth().as_array(),
             final_estimate: estimate.as_array(),
             final_error,
@@ -825,6 +828,7 @@ impl Executor {
                 Err(_) => return Ok((step, RoundEnd::SolverFailed, pushed, Some(mcr))),
             };
             run.solve_times.push(sol.solve_time);
+            run.clarabel_solves += (sol.solver == MpcSolver::Clarabel) as usize;
             let u = sol.u.first().copied().unwrap_or_else(Vector2::zeros);
             if !(u.x.is_finite() && u.y.is_finite()) {
                 return Ok((step, RoundEnd::SolverFailed, pushed, Some(mcr)));

@@ -215,16 +215,19 @@ pub struct ModelEstimate {
     pub rejected: usize,
 }
 
-/// Median and maximum of the MPC solve times.
+/// Median and maximum of the MPC solve times (µs), how many solves there
+/// were, and how many of them clarabel answered (the fast path handed them
+/// over: the MCR constrained the plan, or the QP failed).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
 pub struct SolveStats {
     pub median: f64,
     pub max: f64,
     pub count: usize,
+    pub clarabel: usize,
 }
 
 impl SolveStats {
-    pub(super) fn from(times: &mut [Duration]) -> SolveStats {
+    pub(super) fn from(times: &mut [Duration], clarabel: usize) -> SolveStats {
         if times.is_empty() {
             return SolveStats::default();
         }
@@ -234,6 +237,7 @@ impl SolveStats {
             median: us(times[times.len() / 2]),
             max: us(times[times.len() - 1]),
             count: times.len(),
+            clarabel,
         }
     }
 }
