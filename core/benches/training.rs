@@ -1,6 +1,6 @@
 //! Training the push-point policy (issue 14): one epoch, and one whole run
-//! to the targets, of SP-MPC with the default configuration (Adam, 64-64)
-//! on T.
+//! to the targets, of SP-MPC with the default configuration (Adam, 64-64).
+//! It first times one run per object, then criterion times T's.
 //!
 //! The whole run is `train_loop` with the stopping rule (training success
 //! ≥ 0.75, then the held-out greedy evaluations) and no final evaluation,
@@ -52,7 +52,7 @@ fn run_to_targets(object: &str) -> (usize, bool) {
 }
 
 fn bench_training(c: &mut Criterion) {
-    for object in ["T", "L"] {
+    for object in ["T", "L", "triangle", "trapezoid"] {
         let t0 = std::time::Instant::now();
         let (epochs, met) = run_to_targets(object);
         eprintln!(

@@ -135,29 +135,31 @@ impl Selector for RandomSelector {
 /// with the executor's model (no noise, its current μ_c and h, the measured
 /// pose) and takes the point whose round ends closest to the goal.
 ///
-/// The look-aheads are independent, so they run in parallel on rayon's
-/// pool; the choice does not depend on the order they finish in (the
-/// lowest cost wins, ties to the object's earlier point, as in a loop).
+/// The look-aheads are independent, so [`Selector::select`] runs them in
+/// parallel on rayon's pool; [`GreedySelector::choose`] can run them in
+/// order instead (a server already busy with other calls gains nothing
+/// from splitting one). The choice does not depend on which: the lowest
+/// cost wins, ties to the object's earlier point, as in a loop.
 pub struct GreedySelector;
 
-impl Selector for GreedySelector {
-    fn name(&self) -> String {
-        "greedy".into()
-    }
-    fn select(&mut self, state: &DecisionState<'_>, exec: &Executor) -> Result<u32, ExecError> {
+impl GreedySelector {
+    /// The greedy choice, with the look-aheads in parallel or in order.
+    pub fn choose(state: &DecisionState<'_>, exec: &Executor, parallel: bool) -> Result<u32, ExecError> {
         use rayon::prelude::*;
         let ids: Vec<u32> = state
             .feasible_ids()
             .into_iter()
             .filter(|&id| exec.reachable(state, id))
             .collect();
-        let costs: Vec<Result<f64, ExecError>> = ids
-            .par_iter()
-            .map(|&id| {
-                let end = exec.lookahead_with(state.pose, state.goal, id, state.model)?;
-                Ok(exec.error(&end, &state.goal))
-            })
-            .collect();
+        let look = |&id: &u32| -> Result<f64, ExecError> {
+            let end = exec.lookahead_with(state.pose, state.goal, id, state.model)?;
+            Ok(exec.error(&end, &state.goal))
+        };
+        let costs: Vec<Result<f64, ExecError>> = if parallel {
+            ids.par_iter().map(look).collect()
+        } else {
+            ids.iter().map(look).collect()
+        };
         let mut best: Option<(f64, u32)> = None;
         for (&id, cost) in ids.iter().zip(costs) {
             let cost = cost?;
@@ -166,5 +168,14 @@ impl Selector for GreedySelector {
             }
         }
         best.map(|(_, id)| id).ok_or_else(|| state.none_feasible())
+    }
+}
+
+impl Selector for GreedySelector {
+    fn name(&self) -> String {
+        "greedy".into()
+    }
+    fn select(&mut self, state: &DecisionState<'_>, exec: &Executor) -> Result<u32, ExecError> {
+        GreedySelector::choose(state, exec, true)
     }
 }

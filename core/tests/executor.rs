@@ -293,3 +293,27 @@ fn success_needs_the_settled_estimate_inside_by_twice_its_standard_error() {
     assert!(s.standard_error[0] > 0.0001, "{:?}", s.standard_error);
     assert!(!exec.at_goal_within(&s.pose, &goal, [2.0 * s.standard_error[0], 2.0 * s.standard_error[1]]));
 }
+
+/// The greedy selector's parallel look-ahead chooses what a one-thread run
+/// chooses, from many states and for every object.
+#[test]
+fn the_greedy_choice_does_not_depend_on_the_thread_count() {
+    use switchpush_core::executor::{DecisionState, Selector};
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let three = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
+    let mut chosen = std::collections::HashSet::new();
+    for object in Object::builtins() {
+        let exec = Executor::new(object.clone(), ExecConfig::default()).unwrap();
+        for k in 0..6 {
+            let a = k as f64 * 1.1;
+            let start = Pose::new(0.12 * a.cos(), 0.1 * a.sin(), 2.0 - 0.7 * k as f64);
+            let state = DecisionState::one_off(&object, start, Pose::default());
+            let serial = one.install(|| GreedySelector.select(&state, &exec)).unwrap();
+            let parallel = three.install(|| GreedySelector.select(&state, &exec)).unwrap();
+            assert_eq!(serial, parallel, "{} from {start:?}", object.name());
+            chosen.insert((object.name().to_string(), serial));
+        }
+    }
+    // Not one point chosen everywhere: the states differ enough to matter.
+    assert!(chosen.len() > Object::builtins().len(), "{chosen:?}");
+}

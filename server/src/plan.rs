@@ -12,7 +12,8 @@
 use crate::error::ApiError;
 use crate::types::{PlanResponse, Pose, Vec2};
 use nalgebra::Point2;
-use switchpush_core::executor::{DecisionState, ExecConfig, Executor, GreedySelector, Selector};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use switchpush_core::executor::{DecisionState, ExecConfig, Executor, GreedySelector};
 use switchpush_core::learn::QPolicy;
 use switchpush_core::mcr::Mcr;
 use switchpush_core::mpc::MpcController;
@@ -68,9 +69,13 @@ pub fn plan(
         policy.choose(&pose, &goal)
     } else {
         let state = DecisionState::one_off(object, pose, goal);
-        GreedySelector
-            .select(&state, &exec)
-            .map_err(|e| ApiError::failed_precondition("object", e))?
+        // Split one call's look-aheads over the cores only while fewer
+        // greedy calls than cores are running: under load the calls
+        // themselves fill the cores, and splitting each would only make
+        // them wait on one another (the choice is the same either way).
+        let _running = GREEDY_IN_FLIGHT.enter();
+        let parallel = GREEDY_IN_FLIGHT.count() <= cores();
+        GreedySelector::choose(&state, &exec, parallel).map_err(|e| ApiError::failed_precondition("object", e))?
     };
     let pp = object
         .push_point(id)
@@ -188,4 +193,32 @@ fn give_back_controller(key: ControllerKey, mpc: MpcController) {
     if idle.len() < POOL_PER_CONTACT {
         idle.push(mpc);
     }
+}
+
+/// Greedy Plan calls running now.
+static GREEDY_IN_FLIGHT: InFlight = InFlight(AtomicUsize::new(0));
+
+struct InFlight(AtomicUsize);
+
+/// Counts a call as running until dropped.
+struct Running<'a>(&'a AtomicUsize);
+
+impl InFlight {
+    fn enter(&self) -> Running<'_> {
+        self.0.fetch_add(1, Ordering::SeqCst);
+        Running(&self.0)
+    }
+    fn count(&self) -> usize {
+        self.0.load(Ordering::SeqCst)
+    }
+}
+
+impl Drop for Running<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }

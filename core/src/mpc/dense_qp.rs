@@ -144,11 +144,15 @@ impl DenseQp {
     fn violation(&self, i: usize, x: &[f64]) -> f64 {
         let row = self.rows[i];
         let a = &self.coef[row.off..row.off + row.len];
-        a.iter()
-            .zip(&x[row.lo..row.lo + row.len])
-            .map(|(a, x)| a * x)
-            .sum::<f64>()
-            - row.rhs
+        let x = &x[row.lo..row.lo + row.len];
+        // The box rows (one variable) and the sticking rows (two) are most
+        // of the scan: no iterator for them.
+        let ax = match (a, x) {
+            ([a0], [x0]) => a0 * x0,
+            ([a0, a1], [x0, x1]) => a0 * x0 + a1 * x1,
+            _ => a.iter().zip(x).map(|(a, x)| a * x).sum::<f64>(),
+        };
+        ax - row.rhs
     }
 
     /// `d = Jᵀ n` with `n = −a_i` (the method's constraints are `n·x ≥ −b`).
@@ -267,30 +271,27 @@ impl DenseQp {
 
         // H = L Lᵀ (lower triangle of h, row-major).
         for i in 0..n {
-            for k in 0..=i {
-                let mut s = h[i * n + k];
-                for p in 0..k {
-                    s -= h[i * n + p] * h[k * n + p];
-                }
-                if i == k {
-                    if !(s > 0.0 && s.is_finite()) {
-                        return Err(QpFailure::NotPositiveDefinite);
-                    }
-                    h[i * n + i] = s.sqrt();
-                } else {
-                    h[i * n + k] = s / h[k * n + k];
-                }
+            let (above, rest) = h.split_at_mut(i * n);
+            let row_i = &mut rest[..n];
+            for k in 0..i {
+                let row_k = &above[k * n..k * n + k + 1];
+                let s = row_i[k] - dot(&row_i[..k], &row_k[..k]);
+                row_i[k] = s / row_k[k];
             }
+            let s = row_i[i] - dot(&row_i[..i], &row_i[..i]);
+            if !(s > 0.0 && s.is_finite()) {
+                return Err(QpFailure::NotPositiveDefinite);
+            }
+            row_i[i] = s.sqrt();
         }
         // J = L⁻ᵀ: column c of J is row c of L⁻¹. Solve L y = e_c for each c
-        // (y = column c of L⁻¹), and scatter it into row c of J.
+        // (y = column c of L⁻¹, zero above c), and scatter it into row c
+        // of J.
         for c in 0..n {
             for i in c..n {
-                let mut s = if i == c { 1.0 } else { 0.0 };
-                for p in c..i {
-                    s -= h[i * n + p] * self.d[p];
-                }
-                self.d[i] = s / h[i * n + i];
+                let row_i = &h[i * n..i * n + i + 1];
+                let e = if i == c { 1.0 } else { 0.0 };
+                self.d[i] = (e - dot(&row_i[c..i], &self.d[c..i])) / row_i[i];
             }
             for i in c..n {
                 // (L⁻¹)[i][c] = J[c][i]: J column i, row c.
@@ -429,6 +430,10 @@ impl DenseQp {
         a[row.lo..row.lo + row.len].copy_from_slice(&self.coef[row.off..row.off + row.len]);
         (a, row.rhs)
     }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(a, b)| a * b).sum()
 }
 
 /// Applies the rotation `(c, s)` to columns `p` and `q` of the column-major
