@@ -56,13 +56,16 @@
 //!   QP without the MCR cones is solved by Goldfarb and Idnani's dual
 //!   active-set method (`mpc/dense_qp.rs`). If every predicted position of its
 //!   optimum lies in the MCR, that optimum is exactly eq. 10's (a relaxation
-//!   whose optimum is feasible is optimal); otherwise, or when the QP reports
-//!   anything but a clean solve, the controller asks clarabel and says why
-//!   in [`MpcSolution::fallback`]. About 10 µs for N = 10.
+//!   whose optimum is feasible is optimal); otherwise the region is imposed
+//!   exactly by sequential QPs with the cones linearised (Newton's method on
+//!   the KKT conditions). When eq. 10 would leave the region on purpose, or
+//!   anything but a clean solve comes back, the controller asks clarabel and
+//!   says why in [`MpcSolution::fallback`]. A median of about 30 µs for
+//!   N = 10 (BENCHMARKS.md, issue 14).
 //! - **The reference** ([`MpcSolver::Clarabel`]; `mpc/sparse.rs`): the sparse
 //!   cone program in `u`, `x` and `s` (6N variables), solved by clarabel's
 //!   interior-point method, built on first use for the contact and then only
-//!   updated (≈ 9 iterations, ≈ 150 µs). [`MpcController::cross_check`]
+//!   updated (≈ 9 iterations, ≈ 180 µs). [`MpcController::cross_check`]
 //!   solves one linearisation with both and returns both, which is how the
 //!   tests and the benchmark compare them.
 //!
