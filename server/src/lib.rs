@@ -20,10 +20,13 @@
 //! - [`error`]: request errors (gRPC status / JSON) and start-up errors.
 //!
 //! ```no_run
+//! # use switchpush_server::store::Database;
 //! # async fn run() -> Result<(), switchpush_server::ServerError> {
 //! let grpc = tokio::net::TcpListener::bind("127.0.0.1:50051").await?;
 //! let http = tokio::net::TcpListener::bind("127.0.0.1:8080").await?;
-//! let config = switchpush_server::ServerConfig::new("switchpush.db");
+//! // An SQLite file; or a PostgreSQL database other servers may share:
+//! // ServerConfig::new("postgres://sp@127.0.0.1/switchpush".parse::<Database>()?)
+//! let config = switchpush_server::ServerConfig::new(std::path::Path::new("switchpush.db"));
 //! switchpush_server::serve(config, grpc, http, std::future::pending()).await
 //! # }
 //! ```

@@ -7,6 +7,7 @@ use crate::api::Api;
 use crate::auth::{Auth, Role, RoleGuard};
 use crate::error::ServerError;
 use crate::grpc::Grpc;
+use crate::store::Database;
 use crate::store::{Store, StoreOptions, now_ms};
 use std::future::Future;
 use std::path::PathBuf;
@@ -25,8 +26,13 @@ pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
 /// The server's settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ServerConfig {
-    /// The SQLite file (created when missing).
-    pub db_path: PathBuf,
+    /// The database: an SQLite file (created when missing) or a PostgreSQL
+    /// database that other servers may share.
+    pub db: Database,
+    /// An object-store directory for model weights and checkpoints above
+    /// 1 MiB (shared by every server on the database); `None`: all in the
+    /// database.
+    pub blob_dir: Option<PathBuf>,
     /// Bearer tokens of the public API (gRPC and REST).
     pub client_tokens: Vec<String>,
     /// Bearer tokens of `WorkerService`.
@@ -43,11 +49,12 @@ pub struct ServerConfig {
 }
 
 impl ServerConfig {
-    /// Defaults for a database file: open on loopback, 30 s leases, 3
-    /// attempts, reaper every second.
-    pub fn new(db_path: impl Into<PathBuf>) -> ServerConfig {
+    /// Defaults for a database (a file path, or a [`Database`]): open on
+    /// loopback, 30 s leases, 3 attempts, reaper every second.
+    pub fn new(db: impl Into<Database>) -> ServerConfig {
         ServerConfig {
-            db_path: db_path.into(),
+            db: db.into(),
+            blob_dir: None,
             client_tokens: Vec::new(),
             worker_tokens: Vec::new(),
             operator_tokens: Vec::new(),
@@ -60,7 +67,7 @@ impl ServerConfig {
 
 impl Default for ServerConfig {
     fn default() -> Self {
-        ServerConfig::new("switchpush.db")
+        ServerConfig::new(PathBuf::from("switchpush.db"))
     }
 }
 
@@ -90,9 +97,10 @@ pub async fn serve(
     auth.check_startup(&[grpc_addr, http_addr])?;
 
     let store = Store::open(
-        &config.db_path,
+        &config.db,
         StoreOptions {
             max_attempts: config.max_attempts,
+            blob_dir: config.blob_dir.clone(),
             ..StoreOptions::default()
         },
     )
@@ -202,7 +210,7 @@ pub async fn serve(
     let router = crate::rest::router(api, auth, stop_rx.clone()).merge(dashboard);
     let http_server = axum::serve(http, router).with_graceful_shutdown(stopped(stop_rx.clone()));
 
-    tracing::info!(grpc = %grpc_addr, http = %http_addr, db = %config.db_path.display(), "switchpush server listening");
+    tracing::info!(grpc = %grpc_addr, http = %http_addr, db = %config.db, "switchpush server listening");
     let (g, h) = tokio::join!(grpc_server, async { http_server.await });
     let _ = reaper.await;
     store.close().await;

@@ -13,6 +13,7 @@ use serde::de::DeserializeOwned;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+use switchpush_server::store::Database;
 
 #[derive(Args)]
 pub struct ServeArgs {
@@ -28,10 +29,18 @@ pub struct ServeArgs {
     /// SWITCHPUSH_HTTP_ADDR).
     #[arg(long = "http-addr")]
     http_addr: Option<SocketAddr>,
-    /// The SQLite file, created when missing [default: switchpush.db] (env
+    /// The database: an SQLite file (created when missing) or
+    /// `sqlite://PATH`, or `postgres://USER:PASSWORD@HOST:PORT/DATABASE`,
+    /// which several servers may share [default: switchpush.db] (env
     /// SWITCHPUSH_DB).
-    #[arg(long)]
-    db: Option<PathBuf>,
+    #[arg(long, value_name = "PATH_OR_URL")]
+    db: Option<String>,
+    /// Keep model weights and checkpoints above 1 MiB as files in this
+    /// directory (shared by every server on the database), the database
+    /// keeping their sha256 [default: all in the database] (env
+    /// SWITCHPUSH_BLOB_DIR).
+    #[arg(long = "blob-dir", value_name = "DIR")]
+    blob_dir: Option<PathBuf>,
     /// A client bearer token (repeatable; env SWITCHPUSH_CLIENT_TOKENS,
     /// comma-separated). None: the client API is open (loopback only).
     #[arg(long = "client-token", value_name = "T")]
@@ -197,7 +206,8 @@ pub fn config_file(flag: Option<&Path>, env: Env, section: &'static str) -> Resu
 struct ServeFile {
     grpc_addr: Option<SocketAddr>,
     http_addr: Option<SocketAddr>,
-    db: Option<PathBuf>,
+    db: Option<String>,
+    blob_dir: Option<PathBuf>,
     client_tokens: Option<Vec<String>>,
     worker_tokens: Option<Vec<String>>,
     operator_tokens: Option<Vec<String>>,
@@ -208,10 +218,11 @@ struct ServeFile {
     max_attempts: Option<u32>,
 }
 
-const SERVE_KEYS: [&str; 11] = [
+const SERVE_KEYS: [&str; 12] = [
     "grpc_addr",
     "http_addr",
     "db",
+    "blob_dir",
     "client_tokens",
     "worker_tokens",
     "operator_tokens",
@@ -228,6 +239,7 @@ impl ServeFile {
             grpc_addr: f.take("grpc_addr")?,
             http_addr: f.take("http_addr")?,
             db: f.take("db")?,
+            blob_dir: f.take("blob_dir")?,
             client_tokens: f.take("client_tokens")?,
             worker_tokens: f.take("worker_tokens")?,
             operator_tokens: f.take("operator_tokens")?,
@@ -247,7 +259,8 @@ impl ServeFile {
 pub struct ServeSettings {
     pub grpc_addr: SocketAddr,
     pub http_addr: SocketAddr,
-    pub db: PathBuf,
+    pub db: Database,
+    pub blob_dir: Option<PathBuf>,
     pub client_tokens: Vec<String>,
     pub worker_tokens: Vec<String>,
     pub operator_tokens: Vec<String>,
@@ -279,12 +292,17 @@ pub fn settings(a: &ServeArgs, env: Env) -> Result<ServeSettings> {
         http_addr: flag_or_env(a.http_addr, env, "SWITCHPUSH_HTTP_ADDR")?
             .or(file.http_addr)
             .unwrap_or_else(|| SocketAddr::from(([127, 0, 0, 1], 8080))),
-        db: a
-            .db
+        db: match (a.db.clone(), env("SWITCHPUSH_DB"), file.db) {
+            (Some(d), _, _) => Database::parse(&d).context("--db")?,
+            (None, Some(d), _) => Database::parse(&d).context("SWITCHPUSH_DB")?,
+            (None, None, Some(d)) => Database::parse(&d).context("the config file's [serve] db")?,
+            (None, None, None) => Database::Sqlite(PathBuf::from("switchpush.db")),
+        },
+        blob_dir: a
+            .blob_dir
             .clone()
-            .or_else(|| env("SWITCHPUSH_DB").map(PathBuf::from))
-            .or(file.db)
-            .unwrap_or_else(|| PathBuf::from("switchpush.db")),
+            .or_else(|| env("SWITCHPUSH_BLOB_DIR").map(PathBuf::from))
+            .or(file.blob_dir),
         client_tokens: nonempty(&a.client_tokens)
             .or_else(|| env_list(env, "SWITCHPUSH_CLIENT_TOKENS"))
             .or(file.client_tokens)
@@ -455,6 +473,7 @@ pub fn run(a: ServeArgs) -> Result<()> {
 
 async fn serve(s: ServeSettings) -> Result<()> {
     let mut config = switchpush_server::ServerConfig::new(&s.db);
+    config.blob_dir = s.blob_dir.clone();
     config.client_tokens = s.client_tokens.clone();
     config.worker_tokens = s.worker_tokens.clone();
     config.operator_tokens = s.operator_tokens.clone();
@@ -479,7 +498,7 @@ async fn serve(s: ServeSettings) -> Result<()> {
     let mut server = tokio::spawn(switchpush_server::serve(config, grpc, http, wait(stop_rx.clone())));
     println!(
         "switchpush serving gRPC on {grpc_addr}, the dashboard on http://{http_addr}/, REST on http://{http_addr}/api/v1, database {}",
-        s.db.display()
+        s.db
     );
     if open {
         println!("warning: no client and/or worker tokens configured: running without authentication (loopback only)");
@@ -582,7 +601,7 @@ server = "http://ignored-by-serve:1"
         )
         .unwrap();
         // The flag wins over the environment and the file.
-        assert_eq!(s.db, PathBuf::from("from-flag.db"));
+        assert_eq!(s.db, Database::Sqlite(PathBuf::from("from-flag.db")));
         assert_eq!(s.worker_slots, 2);
         // The environment wins over the file.
         assert_eq!(s.http_addr, "127.0.0.1:8002".parse().unwrap());
@@ -599,12 +618,15 @@ server = "http://ignored-by-serve:1"
         assert_eq!(s.client_tokens, ["flag-c"]);
         // SWITCHPUSH_CONFIG names the file when --config does not.
         let env = env_of(&[("SWITCHPUSH_CONFIG", path)]);
-        assert_eq!(settings(&args(&[]), &env).unwrap().db, PathBuf::from("from-file.db"));
+        assert_eq!(
+            settings(&args(&[]), &env).unwrap().db,
+            Database::Sqlite(PathBuf::from("from-file.db"))
+        );
         // Nothing at all: the defaults.
         let s = settings(&args(&[]), &env_of(&[])).unwrap();
         assert_eq!(s.grpc_addr, "127.0.0.1:50051".parse().unwrap());
         assert_eq!(s.http_addr, "127.0.0.1:8080".parse().unwrap());
-        assert_eq!(s.db, PathBuf::from("switchpush.db"));
+        assert_eq!(s.db, Database::Sqlite(PathBuf::from("switchpush.db")));
         assert!(s.client_tokens.is_empty() && s.worker_tokens.is_empty());
         assert_eq!((s.worker_slots, s.lease_seconds, s.max_attempts), (1, 30, 3));
         let _ = std::fs::remove_dir_all(p.parent().unwrap());
@@ -702,5 +724,19 @@ server = "http://ignored-by-serve:1"
         );
         assert_eq!(spec.token.as_deref(), Some("w-secret"));
         assert_eq!(spec.server, "http://127.0.0.1:5005");
+    }
+
+    #[test]
+    fn db_takes_a_postgres_url_and_a_bad_one_names_where_it_came_from() {
+        let url = "postgres://sp:pw@127.0.0.1:5432/switchpush";
+        let s = settings(&args(&[]), &env_of(&[("SWITCHPUSH_DB", url)])).unwrap();
+        assert_eq!(s.db, Database::Postgres(url.into()));
+        let e = settings(&args(&["--db", "mysql://u@h/x"]), &env_of(&[])).unwrap_err();
+        let e = format!("{e:#}");
+        assert!(e.starts_with("--db: db: mysql:// is not a database"), "{e}");
+        let e = settings(&args(&[]), &env_of(&[("SWITCHPUSH_DB", "postgres://u:pw@h:x/db")])).unwrap_err();
+        let e = format!("{e:#}");
+        assert!(e.starts_with("SWITCHPUSH_DB: db: "), "{e}");
+        assert!(!e.contains("pw"), "the password is not echoed: {e}");
     }
 }

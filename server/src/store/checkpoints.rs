@@ -35,14 +35,27 @@ impl Store {
         }
         let (_g, mut tx) = self.begin().await?;
         let (task, _) = Self::active_lease(&mut tx, lease_id).await?;
+        let old: Option<String> = sqlx::query_scalar("SELECT sha256 FROM checkpoints WHERE task_id = $1")
+            .bind(&task.id)
+            .fetch_optional(&mut *tx)
+            .await?;
+        let external = self.put_blob(data).await?;
+        let (stored, sha): (&[u8], String) = match &external {
+            Some(sha) => (&[], sha.clone()),
+            None => (data, String::new()),
+        };
         sqlx::query(
-            "INSERT INTO checkpoints (task_id, epoch, data, updated_ms) VALUES (?, ?, ?, ?) ON CONFLICT (task_id) \
-             DO UPDATE SET epoch = excluded.epoch, data = excluded.data, updated_ms = excluded.updated_ms",
+            "INSERT INTO checkpoints (task_id, epoch, data, updated_ms, sha256, size_bytes) \
+             VALUES ($1, $2, $3, $4, $5, $6) ON CONFLICT (task_id) DO UPDATE SET epoch = excluded.epoch, \
+             data = excluded.data, updated_ms = excluded.updated_ms, sha256 = excluded.sha256, \
+             size_bytes = excluded.size_bytes",
         )
         .bind(&task.id)
         .bind(epoch as i64)
-        .bind(data)
+        .bind(stored)
         .bind(now_ms())
+        .bind(&sha)
+        .bind(data.len() as i64)
         .execute(&mut *tx)
         .await?;
         let mut appended = false;
@@ -56,22 +69,31 @@ impl Store {
         if appended {
             self.notify(&task.id);
         }
+        // The checkpoint this one replaced, if it was a file no row names now.
+        if let Some(old) = old.filter(|o| !o.is_empty() && *o != sha) {
+            self.drop_blob_if_unused(&old).await?;
+        }
         Ok(())
     }
 
     /// The last checkpoint of the lease's task.
     pub async fn checkpoint(&self, lease_id: &str) -> Result<Option<Checkpoint>> {
         let task = self.lease_task(lease_id).await?;
-        let row = sqlx::query("SELECT epoch, data FROM checkpoints WHERE task_id = ?")
+        let row = sqlx::query("SELECT epoch, data, sha256, size_bytes FROM checkpoints WHERE task_id = $1")
             .bind(&task.id)
             .fetch_optional(&self.pool)
             .await?;
-        row.map(|r| {
-            Ok(Checkpoint {
-                epoch: r.try_get::<i64, _>("epoch")? as u32,
-                data: r.try_get("data")?,
-            })
-        })
-        .transpose()
+        let Some(r) = row else { return Ok(None) };
+        let epoch = r.try_get::<i64, _>("epoch")? as u32;
+        let data: Vec<u8> = r.try_get("data")?;
+        let sha: String = r.try_get("sha256")?;
+        let data = if data.is_empty() && !sha.is_empty() {
+            let size = r.try_get::<i64, _>("size_bytes")?.max(0) as u64;
+            self.get_blob(&format!("task {}'s checkpoint", task.id), &sha, size)
+                .await?
+        } else {
+            data
+        };
+        Ok(Some(Checkpoint { epoch, data }))
     }
 }

@@ -13,7 +13,7 @@ use super::{Result, Store, StoreError, Tx, decode_token, encode_token, new_id, n
 use crate::error::echo;
 use crate::types::*;
 use sqlx::Row;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 
 const EPISODE_COLUMNS: &str = "id, task_id, object, object_version, live, cell_id, success, abort_reason, \
                                metrics_json, trajectory_points, created_ms, attempt, episode_index";
@@ -35,7 +35,7 @@ pub fn episode_count(task: &Task) -> (u32, bool) {
 }
 
 /// An episode row; `with_trajectory`: the row also has `trajectory_json`.
-fn episode_from_row(r: &SqliteRow, with_trajectory: bool) -> Result<EpisodeRecord> {
+fn episode_from_row(r: &AnyRow, with_trajectory: bool) -> Result<EpisodeRecord> {
     Ok(EpisodeRecord {
         id: r.try_get("id")?,
         task_id: r.try_get("task_id")?,
@@ -96,7 +96,7 @@ impl Store {
             .map(|s| (s.object().0.to_string(), s.object().1))
             .unwrap_or_default();
         let stored = sqlx::query(&format!(
-            "SELECT {EPISODE_COLUMNS}, trajectory_json FROM episodes WHERE task_id = ? AND episode_index = ?"
+            "SELECT {EPISODE_COLUMNS}, trajectory_json FROM episodes WHERE task_id = $1 AND episode_index = $2"
         ))
         .bind(&task.id)
         .bind(new.index as i64)
@@ -124,7 +124,7 @@ impl Store {
                     ),
                 });
             }
-            sqlx::query("DELETE FROM episodes WHERE id = ?")
+            sqlx::query("DELETE FROM episodes WHERE id = $1")
                 .bind(&old.id)
                 .execute(&mut *tx)
                 .await?;
@@ -134,7 +134,7 @@ impl Store {
         sqlx::query(
             "INSERT INTO episodes (id, task_id, object, object_version, live, cell_id, success, abort_reason, \
              metrics_json, trajectory_json, trajectory_points, created_ms, episode_index, attempt) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14)",
         )
         .bind(&id)
         .bind(&task.id)
@@ -190,8 +190,8 @@ impl Store {
             return Ok(None);
         }
         let stored: Vec<i64> = sqlx::query_scalar(
-            "SELECT episode_index FROM episodes WHERE task_id = ? AND episode_index IS NOT NULL \
-             AND episode_index < ? ORDER BY episode_index",
+            "SELECT episode_index FROM episodes WHERE task_id = $1 AND episode_index IS NOT NULL \
+             AND episode_index < $2 ORDER BY episode_index",
         )
         .bind(&task.id)
         .bind(count as i64)
@@ -225,7 +225,7 @@ impl Store {
     /// A task's episodes, oldest first, with their trajectories.
     pub async fn episodes(&self, task_id: &str) -> Result<Vec<EpisodeRecord>> {
         let rows = sqlx::query(&format!(
-            "SELECT {EPISODE_COLUMNS}, trajectory_json FROM episodes WHERE task_id = ? ORDER BY created_ms, id"
+            "SELECT {EPISODE_COLUMNS}, trajectory_json FROM episodes WHERE task_id = $1 ORDER BY created_ms, id"
         ))
         .bind(task_id)
         .fetch_all(&self.pool)
@@ -236,7 +236,7 @@ impl Store {
     /// One episode with its trajectory.
     pub async fn episode(&self, id: &str) -> Result<EpisodeRecord> {
         let row = sqlx::query(&format!(
-            "SELECT {EPISODE_COLUMNS}, trajectory_json FROM episodes WHERE id = ?"
+            "SELECT {EPISODE_COLUMNS}, trajectory_json FROM episodes WHERE id = $1"
         ))
         .bind(id)
         .fetch_optional(&self.pool)
@@ -266,7 +266,7 @@ impl Store {
         } else {
             Some(decode_token(page_token)?)
         };
-        let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM tasks WHERE id = ?")
+        let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM tasks WHERE id = $1")
             .bind(task_id)
             .fetch_optional(&self.pool)
             .await?;
@@ -276,11 +276,14 @@ impl Store {
                 what: format!("task {}", echo(task_id)),
             });
         }
-        let mut sql = format!("SELECT {EPISODE_COLUMNS} FROM episodes WHERE task_id = ?");
-        if after.is_some() {
-            sql.push_str(" AND (created_ms > ? OR (created_ms = ? AND id > ?))");
-        }
-        sql.push_str(" ORDER BY created_ms, id LIMIT ?");
+        let mut sql = format!("SELECT {EPISODE_COLUMNS} FROM episodes WHERE task_id = $1");
+        let limit = if after.is_some() {
+            sql.push_str(" AND (created_ms > $2 OR (created_ms = $3 AND id > $4))");
+            "$5"
+        } else {
+            "$2"
+        };
+        sql.push_str(&format!(" ORDER BY created_ms, id LIMIT {limit}"));
         let mut q = sqlx::query(&sql).bind(task_id);
         if let Some((ms, id)) = &after {
             q = q.bind(*ms).bind(*ms).bind(id.clone());

@@ -7,13 +7,14 @@
 //! one already reported and a second event of the same episode, and
 //! refuses an episode event that names no episode of the reporting attempt.
 
-use super::{Result, Store, StoreError, Tx, corrupt};
+use super::database::EVENTS_CHANNEL;
+use super::{Backend, Result, Store, StoreError, Tx, corrupt};
 use crate::error::echo;
 use crate::types::*;
 use sqlx::Row;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 
-fn event_from_row(row: &SqliteRow) -> Result<TaskEvent> {
+fn event_from_row(row: &AnyRow) -> Result<TaskEvent> {
     let payload: String = row.try_get("payload_json")?;
     Ok(TaskEvent {
         task_id: row.try_get("task_id")?,
@@ -27,14 +28,14 @@ fn event_from_row(row: &SqliteRow) -> Result<TaskEvent> {
 impl Store {
     /// Appends an event to a task, labelled with the task's attempt now.
     pub(super) async fn append_event(&self, tx: &mut Tx<'_>, task_id: &str, now: i64, body: &EventBody) -> Result<u64> {
-        let seq: i64 = sqlx::query_scalar("SELECT COALESCE(MAX(seq), 0) + 1 FROM task_events WHERE task_id = ?")
+        let seq: i64 = sqlx::query_scalar("SELECT COALESCE(MAX(seq), 0) + 1 FROM task_events WHERE task_id = $1")
             .bind(task_id)
             .fetch_one(&mut **tx)
             .await?;
         let payload = serde_json::to_string(body).map_err(|e| corrupt("task event", e))?;
         sqlx::query(
             "INSERT INTO task_events (task_id, seq, unix_ms, payload_json, attempt) \
-             VALUES (?, ?, ?, ?, (SELECT attempts FROM tasks WHERE id = ?))",
+             VALUES ($1, $2, $3, $4, (SELECT attempts FROM tasks WHERE id = $5))",
         )
         .bind(task_id)
         .bind(seq)
@@ -43,6 +44,16 @@ impl Store {
         .bind(task_id)
         .execute(&mut **tx)
         .await?;
+        if Backend::of(tx) == Backend::Postgres {
+            // Delivered to every server's listener when this commits
+            // (super::database::forward_notifications).
+            // (Counted, so that the one column is a number `Any` reads, not void.)
+            sqlx::query("SELECT COUNT(*) FROM (SELECT pg_notify($1, $2)) AS n")
+                .bind(EVENTS_CHANNEL)
+                .bind(task_id)
+                .execute(&mut **tx)
+                .await?;
+        }
         Ok(seq as u64)
     }
 
@@ -61,7 +72,7 @@ impl Store {
     ) -> Result<Option<EventBody>> {
         match body {
             EventBody::Epoch(m) => {
-                let last: Option<i64> = sqlx::query_scalar("SELECT last_epoch FROM tasks WHERE id = ?")
+                let last: Option<i64> = sqlx::query_scalar("SELECT last_epoch FROM tasks WHERE id = $1")
                     .bind(&task.id)
                     .fetch_one(&mut **tx)
                     .await?;
@@ -72,7 +83,7 @@ impl Store {
                         "an epoch at or below the last one reported is not appended again");
                     return Ok(None);
                 }
-                sqlx::query("UPDATE tasks SET last_epoch = ? WHERE id = ?")
+                sqlx::query("UPDATE tasks SET last_epoch = $1 WHERE id = $2")
                     .bind(i64::from(m.epoch))
                     .bind(&task.id)
                     .execute(&mut **tx)
@@ -87,7 +98,7 @@ impl Store {
                     });
                 }
                 let row = sqlx::query(
-                    "SELECT episode_index, attempt, success, live, reported FROM episodes WHERE id = ? AND task_id = ?",
+                    "SELECT episode_index, attempt, success, live, reported FROM episodes WHERE id = $1 AND task_id = $2",
                 )
                 .bind(&r.episode_id)
                 .bind(&task.id)
@@ -121,7 +132,7 @@ impl Store {
                         "a second event of the same episode is not appended");
                     return Ok(None);
                 }
-                sqlx::query("UPDATE episodes SET reported = 1 WHERE id = ?")
+                sqlx::query("UPDATE episodes SET reported = 1 WHERE id = $1")
                     .bind(&r.episode_id)
                     .execute(&mut **tx)
                     .await?;
@@ -138,8 +149,8 @@ impl Store {
     /// A task's events with `seq > after_seq`, in order, at most `limit`.
     pub async fn events_after(&self, task_id: &str, after_seq: u64, limit: u32) -> Result<Vec<TaskEvent>> {
         let rows = sqlx::query(
-            "SELECT task_id, seq, unix_ms, payload_json, attempt FROM task_events WHERE task_id = ? AND seq > ? \
-             ORDER BY seq LIMIT ?",
+            "SELECT task_id, seq, unix_ms, payload_json, attempt FROM task_events WHERE task_id = $1 AND seq > $2 \
+             ORDER BY seq LIMIT $3",
         )
         .bind(task_id)
         .bind(after_seq.min(i64::MAX as u64) as i64)
@@ -151,7 +162,7 @@ impl Store {
 
     /// The seq of a task's last event (0 when it has none).
     pub async fn last_event_seq(&self, task_id: &str) -> Result<u64> {
-        let seq: Option<i64> = sqlx::query_scalar("SELECT MAX(seq) FROM task_events WHERE task_id = ?")
+        let seq: Option<i64> = sqlx::query_scalar("SELECT MAX(seq) FROM task_events WHERE task_id = $1")
             .bind(task_id)
             .fetch_one(&self.pool)
             .await?;

@@ -5,12 +5,12 @@ use super::{MAX_BLOB_BYTES, Result, Store, StoreError, new_id, now_ms, sha256_he
 use crate::error::echo;
 use crate::types::*;
 use sqlx::Row;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 
 const MODEL_COLUMNS: &str = "id, object, object_version, method, seed, hyperparameters_json, metrics_json, parent_id, \
                              sha256, size_bytes, task_id, created_ms";
 
-fn model_from_row(row: &SqliteRow) -> Result<ModelVersion> {
+fn model_from_row(row: &AnyRow) -> Result<ModelVersion> {
     Ok(ModelVersion {
         id: row.try_get("id")?,
         object: row.try_get("object")?,
@@ -30,7 +30,7 @@ fn model_from_row(row: &SqliteRow) -> Result<ModelVersion> {
 
 impl Store {
     async fn with_aliases(&self, mut m: ModelVersion) -> Result<ModelVersion> {
-        m.aliases = sqlx::query_scalar("SELECT alias FROM model_aliases WHERE model_version = ? ORDER BY alias")
+        m.aliases = sqlx::query_scalar("SELECT alias FROM model_aliases WHERE model_version = $1 ORDER BY alias")
             .bind(&m.id)
             .fetch_all(&self.pool)
             .await?;
@@ -88,7 +88,7 @@ impl Store {
         };
         if let Some(task_id) = &task_id {
             let row = sqlx::query(&format!(
-                "SELECT {MODEL_COLUMNS} FROM model_versions WHERE task_id = ? ORDER BY created_ms, id LIMIT 1"
+                "SELECT {MODEL_COLUMNS} FROM model_versions WHERE task_id = $1 ORDER BY created_ms, id LIMIT 1"
             ))
             .bind(task_id)
             .fetch_optional(&mut *tx)
@@ -104,7 +104,7 @@ impl Store {
             }
         }
         let object_exists: Option<i64> =
-            sqlx::query_scalar("SELECT 1 FROM object_versions WHERE name = ? AND version = ?")
+            sqlx::query_scalar("SELECT 1 FROM object_versions WHERE name = $1 AND version = $2")
                 .bind(&new.object)
                 .bind(new.object_version as i64)
                 .fetch_optional(&mut *tx)
@@ -116,7 +116,7 @@ impl Store {
             });
         }
         if let Some(parent) = &new.parent_id {
-            let parent_object: Option<String> = sqlx::query_scalar("SELECT object FROM model_versions WHERE id = ?")
+            let parent_object: Option<String> = sqlx::query_scalar("SELECT object FROM model_versions WHERE id = $1")
                 .bind(parent)
                 .fetch_optional(&mut *tx)
                 .await?;
@@ -141,7 +141,7 @@ impl Store {
             }
         }
         if let Some(task_id) = &task_id {
-            let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM tasks WHERE id = ?")
+            let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM tasks WHERE id = $1")
                 .bind(task_id)
                 .fetch_optional(&mut *tx)
                 .await?;
@@ -153,30 +153,32 @@ impl Store {
             }
         }
         let now = now_ms();
-        let model_id: Option<String> = sqlx::query_scalar("SELECT id FROM models WHERE object = ? AND method = ?")
+        // The (object, method) model, made by whichever request comes first
+        // (another server's insert of it makes this one do nothing).
+        sqlx::query(
+            "INSERT INTO models (id, object, method, created_ms) VALUES ($1, $2, $3, $4) \
+             ON CONFLICT (object, method) DO NOTHING",
+        )
+        .bind(new_id())
+        .bind(&new.object)
+        .bind(new.method.as_db())
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        let model_id: String = sqlx::query_scalar("SELECT id FROM models WHERE object = $1 AND method = $2")
             .bind(&new.object)
             .bind(new.method.as_db())
-            .fetch_optional(&mut *tx)
+            .fetch_one(&mut *tx)
             .await?;
-        let model_id = match model_id {
-            Some(id) => id,
-            None => {
-                let id = new_id();
-                sqlx::query("INSERT INTO models (id, object, method, created_ms) VALUES (?, ?, ?, ?)")
-                    .bind(&id)
-                    .bind(&new.object)
-                    .bind(new.method.as_db())
-                    .bind(now)
-                    .execute(&mut *tx)
-                    .await?;
-                id
-            }
-        };
+        // A large file goes to the object-store directory first (when there
+        // is one), so the row never names an artefact that is not there.
+        let external = self.put_blob(&new.weights).await?;
+        let stored: &[u8] = if external.is_some() { &[] } else { &new.weights };
         let id = new_id();
         sqlx::query(
             "INSERT INTO model_versions (id, model_id, object, object_version, method, seed, hyperparameters_json, \
              metrics_json, parent_id, weights, sha256, size_bytes, task_id, created_ms) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14)",
         )
         .bind(&id)
         .bind(&model_id)
@@ -187,7 +189,7 @@ impl Store {
         .bind(&new.hyperparameters_json)
         .bind(&new.metrics_json)
         .bind(&new.parent_id)
-        .bind(&new.weights)
+        .bind(stored)
         .bind(&sha)
         .bind(new.weights.len() as i64)
         .bind(&task_id)
@@ -200,7 +202,7 @@ impl Store {
 
     /// A model version by id.
     pub async fn model_version(&self, id: &str) -> Result<ModelVersion> {
-        let row = sqlx::query(&format!("SELECT {MODEL_COLUMNS} FROM model_versions WHERE id = ?"))
+        let row = sqlx::query(&format!("SELECT {MODEL_COLUMNS} FROM model_versions WHERE id = $1"))
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
@@ -216,7 +218,7 @@ impl Store {
     /// The model version an object's alias points at.
     pub async fn model_by_alias(&self, object: &str, alias: &str) -> Result<ModelVersion> {
         let id: Option<String> =
-            sqlx::query_scalar("SELECT model_version FROM model_aliases WHERE object = ? AND alias = ?")
+            sqlx::query_scalar("SELECT model_version FROM model_aliases WHERE object = $1 AND alias = $2")
                 .bind(object)
                 .bind(alias)
                 .fetch_optional(&self.pool)
@@ -235,7 +237,7 @@ impl Store {
         let rows = match object {
             Some(o) => {
                 sqlx::query(&format!(
-                    "SELECT {MODEL_COLUMNS} FROM model_versions WHERE object = ? ORDER BY created_ms DESC, id DESC"
+                    "SELECT {MODEL_COLUMNS} FROM model_versions WHERE object = $1 ORDER BY created_ms DESC, id DESC"
                 ))
                 .bind(o)
                 .fetch_all(&self.pool)
@@ -259,7 +261,7 @@ impl Store {
     /// The weights (model file bytes) of a model version, checked against
     /// the stored sha256.
     pub async fn model_weights(&self, id: &str) -> Result<Vec<u8>> {
-        let row = sqlx::query("SELECT weights, sha256 FROM model_versions WHERE id = ?")
+        let row = sqlx::query("SELECT weights, sha256, size_bytes FROM model_versions WHERE id = $1")
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
@@ -271,6 +273,13 @@ impl Store {
         };
         let weights: Vec<u8> = row.try_get("weights")?;
         let sha: String = row.try_get("sha256")?;
+        let size: i64 = row.try_get("size_bytes")?;
+        let weights = if weights.is_empty() && size > 0 {
+            self.get_blob(&format!("model version {id}'s weights"), &sha, size as u64)
+                .await?
+        } else {
+            weights
+        };
         let actual = sha256_hex(&weights);
         if actual != sha {
             return Err(StoreError::Corrupt {
@@ -293,7 +302,7 @@ impl Store {
             });
         }
         let (_g, mut tx) = self.begin().await?;
-        let object: Option<String> = sqlx::query_scalar("SELECT object FROM model_versions WHERE id = ?")
+        let object: Option<String> = sqlx::query_scalar("SELECT object FROM model_versions WHERE id = $1")
             .bind(id)
             .fetch_optional(&mut *tx)
             .await?;
@@ -304,7 +313,7 @@ impl Store {
             });
         };
         sqlx::query(
-            "INSERT INTO model_aliases (object, alias, model_version, updated_ms) VALUES (?, ?, ?, ?) \
+            "INSERT INTO model_aliases (object, alias, model_version, updated_ms) VALUES ($1, $2, $3, $4) \
              ON CONFLICT (object, alias) DO UPDATE SET model_version = excluded.model_version, \
              updated_ms = excluded.updated_ms",
         )

@@ -5,7 +5,7 @@
 use super::{Result, Store, StoreError, corrupt, now_ms, valid_name};
 use crate::error::echo;
 use sqlx::Row;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 use switchpush_core::{Object, ObjectSpec};
 
 /// A stored object version: its spec and bookkeeping.
@@ -18,7 +18,7 @@ pub struct StoredObject {
     pub created_unix_ms: i64,
 }
 
-fn object_from_row(row: &SqliteRow) -> Result<StoredObject> {
+fn object_from_row(row: &AnyRow) -> Result<StoredObject> {
     let spec_json: String = row.try_get("spec_json")?;
     Ok(StoredObject {
         name: row.try_get("name")?,
@@ -36,19 +36,22 @@ impl Store {
         for object in Object::builtins() {
             let spec = serde_json::to_string(&object.to_spec()).map_err(|e| corrupt("object spec", e))?;
             let inserted = sqlx::query(
-                "INSERT OR IGNORE INTO objects (name, builtin, latest_version, created_ms) VALUES (?, 1, 1, ?)",
+                "INSERT INTO objects (name, builtin, latest_version, created_ms) VALUES ($1, 1, 1, $2) \
+                 ON CONFLICT (name) DO NOTHING",
             )
             .bind(object.name())
             .bind(now)
             .execute(&mut *tx)
             .await?;
             if inserted.rows_affected() == 1 {
-                sqlx::query("INSERT INTO object_versions (name, version, spec_json, created_ms) VALUES (?, 1, ?, ?)")
-                    .bind(object.name())
-                    .bind(spec)
-                    .bind(now)
-                    .execute(&mut *tx)
-                    .await?;
+                sqlx::query(
+                    "INSERT INTO object_versions (name, version, spec_json, created_ms) VALUES ($1, 1, $2, $3)",
+                )
+                .bind(object.name())
+                .bind(spec)
+                .bind(now)
+                .execute(&mut *tx)
+                .await?;
             }
         }
         tx.commit().await?;
@@ -69,10 +72,13 @@ impl Store {
         }
         let spec_json = serde_json::to_string(spec).map_err(|e| corrupt("object spec", e))?;
         let (_g, mut tx) = self.begin().await?;
-        let latest = sqlx::query(
+        // The name's row stays locked until this version is stored, so two
+        // servers registering the name at once make two versions in turn.
+        let latest = sqlx::query(&format!(
             "SELECT o.name, v.version, v.spec_json, o.builtin, v.created_ms FROM objects o \
-             JOIN object_versions v ON v.name = o.name AND v.version = o.latest_version WHERE o.name = ?",
-        )
+             JOIN object_versions v ON v.name = o.name AND v.version = o.latest_version WHERE o.name = $1{}",
+            self.backend.for_update()
+        ))
         .bind(&spec.name)
         .fetch_optional(&mut *tx)
         .await?;
@@ -90,7 +96,7 @@ impl Store {
                     return Ok(current);
                 }
                 let v = current.version + 1;
-                sqlx::query("UPDATE objects SET latest_version = ? WHERE name = ?")
+                sqlx::query("UPDATE objects SET latest_version = $1 WHERE name = $2")
                     .bind(v as i64)
                     .bind(&spec.name)
                     .execute(&mut *tx)
@@ -98,15 +104,28 @@ impl Store {
                 v
             }
             None => {
-                sqlx::query("INSERT INTO objects (name, builtin, latest_version, created_ms) VALUES (?, 0, 1, ?)")
-                    .bind(&spec.name)
-                    .bind(now)
-                    .execute(&mut *tx)
-                    .await?;
+                let inserted = sqlx::query(
+                    "INSERT INTO objects (name, builtin, latest_version, created_ms) VALUES ($1, 0, 1, $2) \
+                     ON CONFLICT (name) DO NOTHING",
+                )
+                .bind(&spec.name)
+                .bind(now)
+                .execute(&mut *tx)
+                .await?;
+                if inserted.rows_affected() == 0 {
+                    return Err(StoreError::Conflict {
+                        field: "name",
+                        message: format!(
+                            "{} was registered by another request at the same moment; register it again \
+                             (an identical spec returns the stored version)",
+                            echo(&spec.name)
+                        ),
+                    });
+                }
                 1
             }
         };
-        sqlx::query("INSERT INTO object_versions (name, version, spec_json, created_ms) VALUES (?, ?, ?, ?)")
+        sqlx::query("INSERT INTO object_versions (name, version, spec_json, created_ms) VALUES ($1, $2, $3, $4)")
             .bind(&spec.name)
             .bind(version as i64)
             .bind(&spec_json)
@@ -128,7 +147,7 @@ impl Store {
         let row = if version == 0 {
             sqlx::query(
                 "SELECT o.name, v.version, v.spec_json, o.builtin, v.created_ms FROM objects o \
-                 JOIN object_versions v ON v.name = o.name AND v.version = o.latest_version WHERE o.name = ?",
+                 JOIN object_versions v ON v.name = o.name AND v.version = o.latest_version WHERE o.name = $1",
             )
             .bind(name)
             .fetch_optional(&self.pool)
@@ -136,7 +155,7 @@ impl Store {
         } else {
             sqlx::query(
                 "SELECT o.name, v.version, v.spec_json, o.builtin, v.created_ms FROM objects o \
-                 JOIN object_versions v ON v.name = o.name WHERE o.name = ? AND v.version = ?",
+                 JOIN object_versions v ON v.name = o.name WHERE o.name = $1 AND v.version = $2",
             )
             .bind(name)
             .bind(version as i64)

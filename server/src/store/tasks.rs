@@ -2,11 +2,14 @@
 //! lease, heartbeat, progress, complete (exactly once) and the reaper that
 //! returns lapsed leases to the queue or quarantines a task.
 
-use super::{Result, Store, StoreError, Tx, corrupt, decode_token, encode_token, new_id, now_ms, page_size_or_default};
+use super::{
+    Backend, Params, Result, Store, StoreError, Tx, corrupt, decode_token, encode_token, new_id, now_ms,
+    page_size_or_default,
+};
 use crate::error::echo;
 use crate::types::*;
 use sqlx::Row;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 
 /// A task's lease as a heartbeat sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -21,7 +24,7 @@ const TASK_COLUMNS: &str = "id, kind, state, spec_json, attempts, worker_id, err
 /// The most of a worker's failure reason kept (bytes).
 pub const MAX_FAILURE_BYTES: usize = 2000;
 
-fn task_from_row(row: &SqliteRow) -> Result<Task> {
+fn task_from_row(row: &AnyRow) -> Result<Task> {
     let spec_json: String = row.try_get("spec_json")?;
     let spec: TaskSpec = serde_json::from_str(&spec_json).map_err(|e| corrupt("task spec", e))?;
     let mut task = Task {
@@ -46,8 +49,11 @@ fn task_from_row(row: &SqliteRow) -> Result<Task> {
 }
 
 impl Store {
+    /// A task read in a write transaction, its row locked until the
+    /// transaction ends (on PostgreSQL; [`Backend::for_update`]).
     pub(super) async fn task_in(tx: &mut Tx<'_>, id: &str) -> Result<Option<Task>> {
-        let row = sqlx::query(&format!("SELECT {TASK_COLUMNS} FROM tasks WHERE id = ?"))
+        let lock = Backend::of(tx).for_update();
+        let row = sqlx::query(&format!("SELECT {TASK_COLUMNS} FROM tasks WHERE id = $1{lock}"))
             .bind(id)
             .fetch_optional(&mut **tx)
             .await?;
@@ -68,7 +74,7 @@ impl Store {
         let spec_json = serde_json::to_string(spec).map_err(|e| corrupt("task spec", e))?;
         let (_g, mut tx) = self.begin().await?;
         if let Some(key) = idempotency_key {
-            let row = sqlx::query(&format!("SELECT {TASK_COLUMNS} FROM tasks WHERE idempotency_key = ?"))
+            let row = sqlx::query(&format!("SELECT {TASK_COLUMNS} FROM tasks WHERE idempotency_key = $1"))
                 .bind(key)
                 .fetch_optional(&mut *tx)
                 .await?;
@@ -83,7 +89,7 @@ impl Store {
                 return Ok((task, false));
             }
         }
-        let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM object_versions WHERE name = ? AND version = ?")
+        let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM object_versions WHERE name = $1 AND version = $2")
             .bind(object)
             .bind(object_version as i64)
             .fetch_optional(&mut *tx)
@@ -98,7 +104,7 @@ impl Store {
         let now = now_ms();
         sqlx::query(
             "INSERT INTO tasks (id, kind, state, spec_json, object, object_version, idempotency_key, created_ms, \
-             updated_ms) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
+             updated_ms) VALUES ($1, $2, 'queued', $3, $4, $5, $6, $7, $8)",
         )
         .bind(&id)
         .bind(spec.kind().as_db())
@@ -123,7 +129,7 @@ impl Store {
 
     /// A task by id.
     pub async fn task(&self, id: &str) -> Result<Task> {
-        let row = sqlx::query(&format!("SELECT {TASK_COLUMNS} FROM tasks WHERE id = ?"))
+        let row = sqlx::query(&format!("SELECT {TASK_COLUMNS} FROM tasks WHERE id = $1"))
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
@@ -152,16 +158,18 @@ impl Store {
             Some(decode_token(page_token)?)
         };
         let mut sql = format!("SELECT {TASK_COLUMNS} FROM tasks WHERE 1 = 1");
+        let mut p = Params::default();
         if state != TaskState::Unspecified {
-            sql.push_str(" AND state = ?");
+            sql.push_str(&format!(" AND state = {}", p.next()));
         }
         if kind != TaskKind::Unspecified {
-            sql.push_str(" AND kind = ?");
+            sql.push_str(&format!(" AND kind = {}", p.next()));
         }
         if after.is_some() {
-            sql.push_str(" AND (created_ms < ? OR (created_ms = ? AND id < ?))");
+            let (a, b, c) = (p.next(), p.next(), p.next());
+            sql.push_str(&format!(" AND (created_ms < {a} OR (created_ms = {b} AND id < {c}))"));
         }
-        sql.push_str(" ORDER BY created_ms DESC, id DESC LIMIT ?");
+        sql.push_str(&format!(" ORDER BY created_ms DESC, id DESC LIMIT {}", p.next()));
         let mut q = sqlx::query(&sql);
         if state != TaskState::Unspecified {
             q = q.bind(state.as_db());
@@ -213,16 +221,18 @@ impl Store {
         let now = now_ms();
         match task.state {
             TaskState::Queued => {
-                sqlx::query("UPDATE tasks SET state = 'cancelled', cancel_requested = 1, updated_ms = ? WHERE id = ?")
-                    .bind(now)
-                    .bind(id)
-                    .execute(&mut *tx)
-                    .await?;
+                sqlx::query(
+                    "UPDATE tasks SET state = 'cancelled', cancel_requested = 1, updated_ms = $1 WHERE id = $2",
+                )
+                .bind(now)
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
                 self.append_event(&mut tx, id, now, &EventBody::State(TaskState::Cancelled))
                     .await?;
             }
             TaskState::Leased | TaskState::Running if !task.cancel_requested => {
-                sqlx::query("UPDATE tasks SET cancel_requested = 1, updated_ms = ? WHERE id = ?")
+                sqlx::query("UPDATE tasks SET cancel_requested = 1, updated_ms = $1 WHERE id = $2")
                     .bind(now)
                     .bind(id)
                     .execute(&mut *tx)
@@ -266,11 +276,17 @@ impl Store {
         Self::touch_worker(&mut tx, worker, now).await?;
         let lease_id = new_id();
         let expires = now + lease_seconds as i64 * 1000;
-        let placeholders = vec!["?"; kinds.len()].join(", ");
+        let placeholders = (0..kinds.len())
+            .map(|i| format!("${}", i + 5))
+            .collect::<Vec<_>>()
+            .join(", ");
+        // Two servers never take the same task: each skips the row the other
+        // has locked and takes the next.
+        let skip_locked = self.backend.for_update_skip_locked();
         let sql = format!(
-            "UPDATE tasks SET state = 'leased', lease_id = ?, lease_expires_ms = ?, worker_id = ?, \
-             attempts = attempts + 1, updated_ms = ? WHERE id = (SELECT id FROM tasks WHERE state = 'queued' \
-             AND kind IN ({placeholders}) ORDER BY created_ms, id LIMIT 1) RETURNING {TASK_COLUMNS}"
+            "UPDATE tasks SET state = 'leased', lease_id = $1, lease_expires_ms = $2, worker_id = $3, \
+             attempts = attempts + 1, updated_ms = $4 WHERE id = (SELECT id FROM tasks WHERE state = 'queued' \
+             AND kind IN ({placeholders}) ORDER BY created_ms, id LIMIT 1{skip_locked}) RETURNING {TASK_COLUMNS}"
         );
         let mut q = sqlx::query(&sql).bind(&lease_id).bind(expires).bind(worker).bind(now);
         for k in &kinds {
@@ -281,14 +297,16 @@ impl Store {
             return Ok(None);
         };
         let task = task_from_row(&row)?;
-        sqlx::query("INSERT INTO leases (id, task_id, worker_id, lease_seconds, created_ms) VALUES (?, ?, ?, ?, ?)")
-            .bind(&lease_id)
-            .bind(&task.id)
-            .bind(worker)
-            .bind(lease_seconds as i64)
-            .bind(now)
-            .execute(&mut *tx)
-            .await?;
+        sqlx::query(
+            "INSERT INTO leases (id, task_id, worker_id, lease_seconds, created_ms) VALUES ($1, $2, $3, $4, $5)",
+        )
+        .bind(&lease_id)
+        .bind(&task.id)
+        .bind(worker)
+        .bind(lease_seconds as i64)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
         self.append_event(&mut tx, &task.id, now, &EventBody::State(TaskState::Leased))
             .await?;
         tx.commit().await?;
@@ -309,8 +327,9 @@ impl Store {
                 message: "required".into(),
             });
         }
+        let lock = Backend::of(tx).for_update();
         let row = sqlx::query(&format!(
-            "SELECT {TASK_COLUMNS}, lease_expires_ms FROM tasks WHERE lease_id = ?"
+            "SELECT {TASK_COLUMNS}, lease_expires_ms FROM tasks WHERE lease_id = $1{lock}"
         ))
         .bind(lease_id)
         .fetch_optional(&mut **tx)
@@ -318,14 +337,14 @@ impl Store {
         if let Some(row) = row {
             let task = task_from_row(&row)?;
             let expires: Option<i64> = row.try_get("lease_expires_ms")?;
-            let secs: i64 = sqlx::query_scalar("SELECT lease_seconds FROM leases WHERE id = ?")
+            let secs: i64 = sqlx::query_scalar("SELECT lease_seconds FROM leases WHERE id = $1")
                 .bind(lease_id)
                 .fetch_optional(&mut **tx)
                 .await?
                 .unwrap_or(30);
             return Ok((task, secs, expires));
         }
-        let task_id: Option<String> = sqlx::query_scalar("SELECT task_id FROM leases WHERE id = ?")
+        let task_id: Option<String> = sqlx::query_scalar("SELECT task_id FROM leases WHERE id = $1")
             .bind(lease_id)
             .fetch_optional(&mut **tx)
             .await?;
@@ -363,7 +382,7 @@ impl Store {
         let (task, secs) = Self::active_lease(&mut tx, lease_id).await?;
         let now = now_ms();
         let expires = now + secs * 1000;
-        sqlx::query("UPDATE tasks SET lease_expires_ms = ? WHERE id = ?")
+        sqlx::query("UPDATE tasks SET lease_expires_ms = $1 WHERE id = $2")
             .bind(expires)
             .bind(&task.id)
             .execute(&mut *tx)
@@ -422,7 +441,7 @@ impl Store {
                 if task.state == TaskState::Running {
                     continue;
                 }
-                sqlx::query("UPDATE tasks SET state = 'running', updated_ms = ? WHERE id = ? AND state = 'leased'")
+                sqlx::query("UPDATE tasks SET state = 'running', updated_ms = $1 WHERE id = $2 AND state = 'leased'")
                     .bind(now)
                     .bind(&task.id)
                     .execute(&mut *tx)
@@ -475,7 +494,7 @@ impl Store {
         let model = if outcome.model_version.is_empty() {
             None
         } else {
-            let owner: Option<Option<String>> = sqlx::query_scalar("SELECT task_id FROM model_versions WHERE id = ?")
+            let owner: Option<Option<String>> = sqlx::query_scalar("SELECT task_id FROM model_versions WHERE id = $1")
                 .bind(&outcome.model_version)
                 .fetch_optional(&mut *tx)
                 .await?;
@@ -511,8 +530,8 @@ impl Store {
         };
         let now = now_ms();
         sqlx::query(
-            "UPDATE tasks SET state = ?, error = ?, result_json = ?, model_version = ?, lease_expires_ms = NULL, \
-             updated_ms = ? WHERE id = ?",
+            "UPDATE tasks SET state = $1, error = $2, result_json = $3, model_version = $4, lease_expires_ms = NULL, \
+             updated_ms = $5 WHERE id = $6",
         )
         .bind(state.as_db())
         .bind(&error)
@@ -544,10 +563,15 @@ impl Store {
     /// affected task ids.
     pub async fn requeue_expired(&self, now: i64) -> Result<Vec<String>> {
         let (_g, mut tx) = self.begin().await?;
-        let rows = sqlx::query(
+        // Each lapsed lease is ended by exactly one reaper: another server's
+        // reaper skips the rows this one holds (and, once this commits, no
+        // longer finds them lapsed).
+        let rows = sqlx::query(&format!(
             "SELECT id, attempts, cancel_requested, worker_id, lease_expires_ms FROM tasks \
-             WHERE lease_id IS NOT NULL AND state IN ('leased', 'running') AND lease_expires_ms < ?",
-        )
+             WHERE lease_id IS NOT NULL AND state IN ('leased', 'running') AND lease_expires_ms < $1 \
+             ORDER BY id{}",
+            self.backend.for_update_skip_locked()
+        ))
         .bind(now)
         .fetch_all(&mut *tx)
         .await?;
@@ -586,10 +610,11 @@ impl Store {
         };
         let (_g, mut tx) = self.begin().await?;
         let now = now_ms();
-        let rows = sqlx::query(
+        let rows = sqlx::query(&format!(
             "SELECT id, attempts, cancel_requested, worker_id, lease_expires_ms FROM tasks \
-             WHERE lease_id IS NOT NULL AND state IN ('leased', 'running') AND worker_id = ?",
-        )
+             WHERE lease_id IS NOT NULL AND state IN ('leased', 'running') AND worker_id = $1 ORDER BY id{}",
+            self.backend.for_update()
+        ))
         .bind(worker)
         .fetch_all(&mut *tx)
         .await?;
@@ -613,7 +638,7 @@ impl Store {
     async fn end_attempts(
         &self,
         tx: &mut Tx<'_>,
-        rows: Vec<SqliteRow>,
+        rows: Vec<AnyRow>,
         now: i64,
         why: impl Fn(&str, i64) -> String,
     ) -> Result<Vec<String>> {
@@ -645,8 +670,8 @@ impl Store {
                 tracing::warn!(task = %id, attempt = attempts, next = ?state, "attempt ended without a result: {failure}");
             }
             sqlx::query(
-                "UPDATE tasks SET state = ?, error = ?, last_failure = ?, lease_id = NULL, lease_expires_ms = NULL, \
-                 updated_ms = ? WHERE id = ?",
+                "UPDATE tasks SET state = $1, error = $2, last_failure = $3, lease_id = NULL, lease_expires_ms = NULL, \
+                 updated_ms = $4 WHERE id = $5",
             )
             .bind(state.as_db())
             .bind(&error)

@@ -8,7 +8,7 @@ use sqlx::Row;
 impl Store {
     pub(super) async fn touch_worker(tx: &mut Tx<'_>, worker: &str, now: i64) -> Result<()> {
         sqlx::query(
-            "INSERT INTO workers (id, first_seen_ms, last_seen_ms) VALUES (?, ?, ?) \
+            "INSERT INTO workers (id, first_seen_ms, last_seen_ms) VALUES ($1, $2, $3) \
              ON CONFLICT (id) DO UPDATE SET last_seen_ms = excluded.last_seen_ms",
         )
         .bind(worker)
