@@ -14,6 +14,12 @@
 //!
 //! A test binary installs the meter with `#[global_allocator] static A:
 //! Meter = Meter;` and measures a call with [`Meter::peak_during`].
+//!
+//! And what the tests that run against PostgreSQL share: [`postgres`]
+//! makes each of them a fresh database on the server
+//! `SWITCHPUSH_TEST_POSTGRES_URL` names (`scripts/with-postgres`).
+
+pub mod postgres;
 
 use proptest::prelude::*;
 use serde_json::{Map, Value, json};
