@@ -1,5 +1,7 @@
 //! End to end: the server on ephemeral loopback ports with a temporary
 //! database and a real in-process worker, driven through the SDK and REST.
+//! Every test runs twice: on an SQLite file (`sqlite::…`) and on a fresh
+//! PostgreSQL database (`postgres::…`).
 //!
 //! - `train_watch_download_evaluate_plan_and_rest_agree`: register a box,
 //!   train it (2 epochs), watch the task to the end, fetch, download and
@@ -24,6 +26,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 use switchpush_sdk::proto::{self as pb, task_event::Event};
 use switchpush_sdk::{Client, SdkError};
+use switchpush_server::store::Database;
 use switchpush_server::{ServerConfig, serve};
 use switchpush_worker::WorkerConfig;
 use tokio::sync::oneshot;
@@ -47,12 +50,64 @@ struct Service {
     handle: tokio::task::JoinHandle<Result<(), switchpush_server::ServerError>>,
 }
 
+/// The store a test's server runs on.
+#[derive(Debug, Clone, Copy)]
+enum StoreKind {
+    Sqlite,
+    /// A fresh database of the server `scripts/with-postgres` starts.
+    Postgres,
+}
+
+/// Each test `async fn name(store: StoreKind)` runs as `sqlite::name` and
+/// `postgres::name`.
+macro_rules! on_both_stores {
+    ($($name:ident),* $(,)?) => {
+        mod sqlite {
+            $(
+                #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+                async fn $name() {
+                    super::$name(super::StoreKind::Sqlite).await
+                }
+            )*
+        }
+        mod postgres {
+            $(
+                #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+                async fn $name() {
+                    super::$name(super::StoreKind::Postgres).await
+                }
+            )*
+        }
+    };
+}
+
+on_both_stores!(
+    train_watch_download_evaluate_plan_and_rest_agree,
+    training_to_the_targets_stops_at_the_cap_saying_why,
+    a_ddpg_her_model_trains_evaluates_and_refuses_to_plan,
+    killed_worker_loses_at_most_an_epoch,
+    killed_worker_mid_evaluation_leaves_exactly_n_episodes,
+    cancel_reaches_a_running_worker,
+    worker_token_alone_runs_custom_object_tasks_and_episodes_keep_trajectories,
+);
+
 impl Service {
-    async fn start(name: &str) -> Service {
-        let dir = std::env::temp_dir().join(format!("switchpush-e2e-{name}-{}", std::process::id()));
+    async fn start(name: &str, store: StoreKind) -> Service {
+        let dir = std::env::temp_dir().join(format!("switchpush-e2e-{name}-{store:?}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let mut config = ServerConfig::new(dir.join("service.db"));
+        let db: Database = match store {
+            StoreKind::Sqlite => dir.join("service.db").into(),
+            StoreKind::Postgres => Database::Postgres(
+                step(
+                    "create database",
+                    30,
+                    switchpush_testkit::postgres::fresh_database(name),
+                )
+                .await,
+            ),
+        };
+        let mut config = ServerConfig::new(db);
         config.client_tokens = vec![CLIENT.into()];
         config.worker_tokens = vec![WORKER.into()];
         config.reaper_interval = Duration::from_millis(200);
@@ -243,9 +298,8 @@ async fn collect(c: &Client, id: &str, secs: u64) -> Vec<pb::TaskEvent> {
     .await
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn train_watch_download_evaluate_plan_and_rest_agree() {
-    let svc = Service::start("main").await;
+async fn train_watch_download_evaluate_plan_and_rest_agree(store: StoreKind) {
+    let svc = Service::start("main", store).await;
     let c = svc.client().await;
     let worker = spawn_worker(svc.worker("w-main", 10));
 
@@ -391,9 +445,8 @@ async fn train_watch_download_evaluate_plan_and_rest_agree() {
 
 /// Issue 13: trained to the targets (no epoch count), a task that does not
 /// meet them within its cap ends there and says so.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn training_to_the_targets_stops_at_the_cap_saying_why() {
-    let svc = Service::start("cap").await;
+async fn training_to_the_targets_stops_at_the_cap_saying_why(store: StoreKind) {
+    let svc = Service::start("cap", store).await;
     let c = svc.client().await;
     let worker = spawn_worker(svc.worker("w-cap", 10));
     let mut spec = train_spec("T", 0, 1);
@@ -426,9 +479,8 @@ async fn training_to_the_targets_stops_at_the_cap_saying_why() {
 /// Issue 13: the DDPG-HER baseline through the service: a train task
 /// stores a model version of method `ddpg_her`; an evaluation runs it; it
 /// cannot plan a push point; its configuration is checked at submit.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_ddpg_her_model_trains_evaluates_and_refuses_to_plan() {
-    let svc = Service::start("ddpg").await;
+async fn a_ddpg_her_model_trains_evaluates_and_refuses_to_plan(store: StoreKind) {
+    let svc = Service::start("ddpg", store).await;
     let c = svc.client().await;
     let worker = spawn_worker(svc.worker("w-ddpg", 10));
     let config = serde_json::json!({
@@ -538,9 +590,8 @@ async fn a_ddpg_her_model_trains_evaluates_and_refuses_to_plan() {
     svc.stop().await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn killed_worker_loses_at_most_an_epoch() {
-    let svc = Service::start("kill").await;
+async fn killed_worker_loses_at_most_an_epoch(store: StoreKind) {
+    let svc = Service::start("kill", store).await;
     let c = svc.client().await;
     let task = step("submit", 10, c.submit_train(train_spec("T", 3, 1))).await.unwrap();
     // Short leases, so the killed worker's lapses quickly.
@@ -602,10 +653,9 @@ async fn killed_worker_loses_at_most_an_epoch() {
 /// episodes, a second worker running the task again: exactly N episodes,
 /// one per index, all from the second attempt; the first attempt's events
 /// stay in the log labelled attempt 1.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn killed_worker_mid_evaluation_leaves_exactly_n_episodes() {
+async fn killed_worker_mid_evaluation_leaves_exactly_n_episodes(store: StoreKind) {
     const N: u32 = 12;
-    let svc = Service::start("kill-eval").await;
+    let svc = Service::start("kill-eval", store).await;
     let c = svc.client().await;
     let task = step(
         "submit",
@@ -666,9 +716,8 @@ async fn killed_worker_mid_evaluation_leaves_exactly_n_episodes() {
     svc.stop().await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn cancel_reaches_a_running_worker() {
-    let svc = Service::start("cancel").await;
+async fn cancel_reaches_a_running_worker(store: StoreKind) {
+    let svc = Service::start("cancel", store).await;
     let c = svc.client().await;
     let worker = spawn_worker(svc.worker("w-cancel", 10));
     // Many epochs: it would run for minutes.
@@ -707,9 +756,8 @@ async fn cancel_reaches_a_running_worker() {
     svc.stop().await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn worker_token_alone_runs_custom_object_tasks_and_episodes_keep_trajectories() {
-    let svc = Service::start("worker-token").await;
+async fn worker_token_alone_runs_custom_object_tasks_and_episodes_keep_trajectories(store: StoreKind) {
+    let svc = Service::start("worker-token", store).await;
     let c = svc.client().await;
     // A custom object the worker can only read through the worker API.
     let (hx, hy) = (0.04, 0.04);

@@ -1,22 +1,91 @@
-//! Unit tests of the SQLite store: object versioning, built-ins, leases and
+//! Unit tests of the store, each run on SQLite (`sqlite::…`) and on
+//! PostgreSQL (`postgres::…`, a fresh database of the server that
+//! `scripts/with-postgres` starts): object versioning, built-ins, leases and
 //! the reaper, exactly-once completion, cancel, idempotent submit,
-//! pagination, model versions and aliases, foreign keys; and nothing a
+//! pagination, model versions and aliases, foreign keys; nothing a
 //! re-leased task does counted twice (episodes one per index, events
 //! labelled by attempt, epochs once, one model version per task, lapsed
-//! leases refused).
+//! leases refused); and two stores on one PostgreSQL database (two servers)
+//! never leasing or reaping a task twice.
 
 mod common;
 
 use common::step;
 use switchpush_core::Object;
-use switchpush_server::store::{Store, StoreError, StoreOptions, now_ms};
+use switchpush_server::store::{Backend, Database, Store, StoreError, StoreOptions, now_ms};
 use switchpush_server::types::*;
 
-async fn open(dir: &tempfile::TempDir) -> Store {
-    step("open", Store::open(&dir.path().join("s.db"), StoreOptions::default()))
+/// A test's database: an SQLite file in a temporary folder, or a fresh
+/// PostgreSQL database.
+struct TestDb {
+    dir: tempfile::TempDir,
+    db: Database,
+}
+
+impl TestDb {
+    fn sqlite() -> TestDb {
+        let dir = tempfile::tempdir().unwrap();
+        let db = Database::Sqlite(dir.path().join("s.db"));
+        TestDb { dir, db }
+    }
+
+    async fn postgres(label: &str) -> TestDb {
+        let url = step("create database", switchpush_testkit::postgres::fresh_database(label)).await;
+        TestDb {
+            dir: tempfile::tempdir().unwrap(),
+            db: Database::Postgres(url),
+        }
+    }
+}
+
+async fn open(dir: &TestDb) -> Store {
+    step("open", Store::open(&dir.db, StoreOptions::default()))
         .await
         .expect("open")
 }
+
+/// Each test `async fn name(db: TestDb)` runs as `sqlite::name` and
+/// `postgres::name`.
+macro_rules! on_both_stores {
+    ($($name:ident),* $(,)?) => {
+        mod sqlite {
+            $(
+                #[tokio::test]
+                async fn $name() {
+                    super::$name(super::TestDb::sqlite()).await
+                }
+            )*
+        }
+        mod postgres {
+            $(
+                #[tokio::test]
+                async fn $name() {
+                    super::$name(super::TestDb::postgres(stringify!($name)).await).await
+                }
+            )*
+        }
+    };
+}
+
+on_both_stores!(
+    builtins_present_once_after_reopen,
+    object_versions_increase_and_identical_spec_is_not_a_new_version,
+    lease_heartbeat_and_requeue_count_attempts,
+    completion_is_recorded_exactly_once_and_stale_leases_are_rejected,
+    cancel_queued_at_once_and_leased_through_heartbeat,
+    submit_with_an_idempotency_key_is_idempotent,
+    list_tasks_paginates_newest_first_with_filters,
+    model_versions_have_checked_sha256_lineage_and_aliases,
+    foreign_keys_are_enforced,
+    checkpoints_replace_and_follow_the_task_across_leases,
+    a_re_leased_evaluation_has_exactly_one_episode_per_index,
+    an_evaluation_succeeds_only_with_every_episode_stored,
+    a_lapsed_lease_is_refused_before_the_reaper_runs,
+    a_re_leased_task_never_repeats_an_event,
+    a_task_stores_at_most_one_model_version,
+    an_epoch_without_a_loss_is_stored_and_read_back,
+    large_artefacts_go_to_the_blob_directory_and_are_checked_when_read,
+);
 
 fn train_spec(object: &str, version: u32, seed: u64) -> TaskSpec {
     TaskSpec::Train(TrainSpec {
@@ -40,9 +109,7 @@ fn eval_spec(seed: u64) -> TaskSpec {
     })
 }
 
-#[tokio::test]
-async fn builtins_present_once_after_reopen() {
-    let dir = tempfile::tempdir().unwrap();
+async fn builtins_present_once_after_reopen(dir: TestDb) {
     let store = open(&dir).await;
     let names: Vec<String> = step("list", store.list_objects())
         .await
@@ -63,9 +130,7 @@ async fn builtins_present_once_after_reopen() {
     }
 }
 
-#[tokio::test]
-async fn object_versions_increase_and_identical_spec_is_not_a_new_version() {
-    let dir = tempfile::tempdir().unwrap();
+async fn object_versions_increase_and_identical_spec_is_not_a_new_version(dir: TestDb) {
     let store = open(&dir).await;
     let square = |side: f64| switchpush_core::ObjectSpec {
         name: "square".into(),
@@ -99,9 +164,7 @@ async fn object_versions_increase_and_identical_spec_is_not_a_new_version() {
     ));
 }
 
-#[tokio::test]
-async fn lease_heartbeat_and_requeue_count_attempts() {
-    let dir = tempfile::tempdir().unwrap();
+async fn lease_heartbeat_and_requeue_count_attempts(dir: TestDb) {
     let store = open(&dir).await;
     let (task, _) = step("submit", store.submit(&train_spec("T", 1, 1), None))
         .await
@@ -172,9 +235,7 @@ async fn lease_heartbeat_and_requeue_count_attempts() {
     assert_eq!(workers.len(), 2);
 }
 
-#[tokio::test]
-async fn completion_is_recorded_exactly_once_and_stale_leases_are_rejected() {
-    let dir = tempfile::tempdir().unwrap();
+async fn completion_is_recorded_exactly_once_and_stale_leases_are_rejected(dir: TestDb) {
     let store = open(&dir).await;
     // A training task: it needs no stored episodes to succeed.
     let (task, _) = step("submit", store.submit(&train_spec("T", 1, 1), None))
@@ -235,9 +296,7 @@ async fn completion_is_recorded_exactly_once_and_stale_leases_are_rejected() {
     ));
 }
 
-#[tokio::test]
-async fn cancel_queued_at_once_and_leased_through_heartbeat() {
-    let dir = tempfile::tempdir().unwrap();
+async fn cancel_queued_at_once_and_leased_through_heartbeat(dir: TestDb) {
     let store = open(&dir).await;
     let (a, _) = step("submit", store.submit(&eval_spec(1), None)).await.unwrap();
     let c = step("cancel", store.cancel(&a.id)).await.unwrap();
@@ -271,9 +330,7 @@ async fn cancel_queued_at_once_and_leased_through_heartbeat() {
     ));
 }
 
-#[tokio::test]
-async fn submit_with_an_idempotency_key_is_idempotent() {
-    let dir = tempfile::tempdir().unwrap();
+async fn submit_with_an_idempotency_key_is_idempotent(dir: TestDb) {
     let store = open(&dir).await;
     let (a, created) = step("submit", store.submit(&eval_spec(1), Some("k1"))).await.unwrap();
     assert!(created);
@@ -296,9 +353,7 @@ async fn submit_with_an_idempotency_key_is_idempotent() {
     assert_eq!(page.tasks.len(), 1);
 }
 
-#[tokio::test]
-async fn list_tasks_paginates_newest_first_with_filters() {
-    let dir = tempfile::tempdir().unwrap();
+async fn list_tasks_paginates_newest_first_with_filters(dir: TestDb) {
     let store = open(&dir).await;
     let mut ids = Vec::new();
     for i in 0..7 {
@@ -353,9 +408,7 @@ async fn list_tasks_paginates_newest_first_with_filters() {
     ));
 }
 
-#[tokio::test]
-async fn model_versions_have_checked_sha256_lineage_and_aliases() {
-    let dir = tempfile::tempdir().unwrap();
+async fn model_versions_have_checked_sha256_lineage_and_aliases(dir: TestDb) {
     let store = open(&dir).await;
     let new = |weights: &[u8], parent: Option<String>| NewModelVersion {
         object: "T".into(),
@@ -433,20 +486,20 @@ async fn model_versions_have_checked_sha256_lineage_and_aliases() {
     ));
 }
 
-#[tokio::test]
-async fn foreign_keys_are_enforced() {
-    let dir = tempfile::tempdir().unwrap();
+async fn foreign_keys_are_enforced(dir: TestDb) {
     let store = open(&dir).await;
-    let fk: i64 = sqlx::query_scalar("PRAGMA foreign_keys")
-        .fetch_one(store.pool())
-        .await
-        .unwrap();
-    assert_eq!(fk, 1);
-    let mode: String = sqlx::query_scalar("PRAGMA journal_mode")
-        .fetch_one(store.pool())
-        .await
-        .unwrap();
-    assert_eq!(mode.to_lowercase(), "wal");
+    if store.backend() == Backend::Sqlite {
+        let fk: i64 = sqlx::query_scalar("PRAGMA foreign_keys")
+            .fetch_one(store.pool())
+            .await
+            .unwrap();
+        assert_eq!(fk, 1);
+        let mode: String = sqlx::query_scalar("PRAGMA journal_mode")
+            .fetch_one(store.pool())
+            .await
+            .unwrap();
+        assert_eq!(mode.to_lowercase(), "wal");
+    }
     let r = sqlx::query(
         "INSERT INTO task_events (task_id, seq, unix_ms, payload_json) VALUES ('no-such-task', 1, 0, '{}')",
     )
@@ -483,9 +536,7 @@ async fn foreign_keys_are_enforced() {
     );
 }
 
-#[tokio::test]
-async fn checkpoints_replace_and_follow_the_task_across_leases() {
-    let dir = tempfile::tempdir().unwrap();
+async fn checkpoints_replace_and_follow_the_task_across_leases(dir: TestDb) {
     let store = open(&dir).await;
     step("submit", store.submit(&train_spec("T", 1, 3), None))
         .await
@@ -543,9 +594,7 @@ fn tag(e: &EpisodeRecord) -> String {
 /// Issue 11, finding 2: an evaluation of 16 whose first attempt stored 5
 /// episodes and lapsed, then ran whole again, has exactly 16 episodes, the
 /// replaced ones saying attempt 2; the lapsed lease stores nothing.
-#[tokio::test]
-async fn a_re_leased_evaluation_has_exactly_one_episode_per_index() {
-    let dir = tempfile::tempdir().unwrap();
+async fn a_re_leased_evaluation_has_exactly_one_episode_per_index(dir: TestDb) {
     let store = open(&dir).await;
     let (task, _) = step("submit", store.submit(&eval_of(16), None)).await.unwrap();
     let first = step("lease", store.lease("w-a", &[], 30)).await.unwrap().unwrap();
@@ -617,9 +666,7 @@ async fn a_re_leased_evaluation_has_exactly_one_episode_per_index() {
 
 /// An evaluation reported as a success without all its episodes stored is
 /// recorded as a failure that says which are missing.
-#[tokio::test]
-async fn an_evaluation_succeeds_only_with_every_episode_stored() {
-    let dir = tempfile::tempdir().unwrap();
+async fn an_evaluation_succeeds_only_with_every_episode_stored(dir: TestDb) {
     let store = open(&dir).await;
     let (task, _) = step("submit", store.submit(&eval_of(4), None)).await.unwrap();
     let l = step("lease", store.lease("w", &[], 30)).await.unwrap().unwrap();
@@ -648,9 +695,7 @@ async fn an_evaluation_succeeds_only_with_every_episode_stored() {
 
 /// A lease past its expiry holds nothing even before the reaper re-queues
 /// its task: uploads, heartbeats, checkpoints and completion are refused.
-#[tokio::test]
-async fn a_lapsed_lease_is_refused_before_the_reaper_runs() {
-    let dir = tempfile::tempdir().unwrap();
+async fn a_lapsed_lease_is_refused_before_the_reaper_runs(dir: TestDb) {
     let store = open(&dir).await;
     step("submit", store.submit(&eval_of(2), None)).await.unwrap();
     let l = step("lease", store.lease("w", &[], 1)).await.unwrap().unwrap();
@@ -691,9 +736,7 @@ async fn checkpoint(store: &Store, lease_id: &str, epoch: u32) -> Result<(), Sto
 /// Events say their attempt; a resumed task's repeated epoch is not
 /// appended again (from a checkpoint upload or a progress report); an
 /// episode event must name an episode of the reporting attempt, once.
-#[tokio::test]
-async fn a_re_leased_task_never_repeats_an_event() {
-    let dir = tempfile::tempdir().unwrap();
+async fn a_re_leased_task_never_repeats_an_event(dir: TestDb) {
     let store = open(&dir).await;
     let (task, _) = step("submit", store.submit(&eval_of(3), None)).await.unwrap();
     let epoch = epoch_metrics;
@@ -790,9 +833,7 @@ async fn a_re_leased_task_never_repeats_an_event() {
 /// A training task stores one model version: its re-leased attempt's
 /// upload (other weights) gets the first version back, and the database
 /// refuses a second row for the task.
-#[tokio::test]
-async fn a_task_stores_at_most_one_model_version() {
-    let dir = tempfile::tempdir().unwrap();
+async fn a_task_stores_at_most_one_model_version(dir: TestDb) {
     let store = open(&dir).await;
     let (task, _) = step("submit", store.submit(&train_spec("T", 1, 9), None))
         .await
@@ -828,7 +869,7 @@ async fn a_task_stores_at_most_one_model_version() {
         "INSERT INTO model_versions (id, model_id, object, object_version, method, seed, hyperparameters_json, \
          metrics_json, weights, sha256, size_bytes, task_id, created_ms) SELECT 'dup', model_id, object, \
          object_version, method, seed, hyperparameters_json, metrics_json, weights, sha256, size_bytes, task_id, \
-         created_ms FROM model_versions WHERE id = ?",
+         created_ms FROM model_versions WHERE id = $1",
     )
     .bind(&m1.id)
     .execute(store.pool())
@@ -840,9 +881,7 @@ async fn a_task_stores_at_most_one_model_version() {
 /// stored, read back with the NaN, and shown as `null` in JSON. (serde_json
 /// writes NaN as null and used to refuse to read it back: the task's events,
 /// its watch and its dashboard page all failed with DATA_LOSS.)
-#[tokio::test]
-async fn an_epoch_without_a_loss_is_stored_and_read_back() {
-    let dir = tempfile::tempdir().unwrap();
+async fn an_epoch_without_a_loss_is_stored_and_read_back(dir: TestDb) {
     let store = open(&dir).await;
     let (task, _) = step("submit", store.submit(&train_spec("T", 1, 1), None))
         .await
@@ -879,10 +918,12 @@ async fn an_epoch_without_a_loss_is_stored_and_read_back() {
 /// Issue 13: a database whose model tables still have the old method
 /// CHECK (only sp_mpc and sp_pp) keeps every model version, alias and
 /// lineage when the store widens it, and then takes ddpg_her models.
+/// (SQLite only: PostgreSQL's schema has allowed ddpg_her from its first
+/// version.)
 #[tokio::test]
 async fn an_older_database_keeps_its_models_when_ddpg_her_is_allowed() {
     use sqlx::{ConnectOptions, Connection, Executor};
-    let dir = tempfile::tempdir().unwrap();
+    let dir = TestDb::sqlite();
     let new = |weights: &[u8], method: Method, parent: Option<String>| NewModelVersion {
         object: "T".into(),
         object_version: 1,
@@ -915,7 +956,7 @@ async fn an_older_database_keeps_its_models_when_ddpg_her_is_allowed() {
     // them (the same rebuild, narrowed).
     {
         let mut conn = sqlx::sqlite::SqliteConnectOptions::new()
-            .filename(dir.path().join("s.db"))
+            .filename(dir.dir.path().join("s.db"))
             .foreign_keys(false)
             .connect()
             .await
@@ -971,4 +1012,202 @@ async fn an_older_database_keeps_its_models_when_ddpg_her_is_allowed() {
         step("c", store.model_version(&c.id)).await.unwrap().method,
         Method::DdpgHer
     );
+}
+
+/// Several servers share a database only on PostgreSQL (an SQLite file has
+/// one server: its writes are serialised by the server's own lock).
+#[tokio::test]
+async fn postgres_two_stores_on_one_database_never_lease_a_task_twice_or_reap_it_twice() {
+    two_stores_on_one_database_never_lease_a_task_twice_or_reap_it_twice(TestDb::postgres("two_stores").await).await
+}
+
+/// Two stores on one database, as two servers are: 120 tasks leased by 8
+/// workers split between them are each leased once; their leases, lapsed,
+/// are each ended by exactly one of four reapers running at once on both;
+/// and a completion sent through both at once is recorded once.
+async fn two_stores_on_one_database_never_lease_a_task_twice_or_reap_it_twice(dir: TestDb) {
+    const TASKS: usize = 120;
+    let a = open(&dir).await;
+    let b = open(&dir).await;
+    let mut ids = std::collections::BTreeSet::new();
+    for i in 0..TASKS {
+        let store = if i % 2 == 0 { &a } else { &b };
+        let (t, _) = step("submit", store.submit(&eval_spec(i as u64), None)).await.unwrap();
+        ids.insert(t.id);
+    }
+    assert_eq!(ids.len(), TASKS);
+
+    // Leasing: 4 workers on each store, until the queue is empty.
+    let mut workers = tokio::task::JoinSet::new();
+    for w in 0..8 {
+        let store = if w % 2 == 0 { a.clone() } else { b.clone() };
+        workers.spawn(async move {
+            let mut got = Vec::new();
+            while let Some(l) = step("lease", store.lease(&format!("w{w}"), &[], 1)).await.unwrap() {
+                got.push(l.task.id);
+            }
+            got
+        });
+    }
+    let mut leased: Vec<String> = Vec::new();
+    while let Some(got) = workers.join_next().await {
+        leased.extend(got.unwrap());
+    }
+    leased.sort();
+    let unique: std::collections::BTreeSet<_> = leased.iter().cloned().collect();
+    assert_eq!(unique.len(), leased.len(), "a task was leased twice");
+    assert_eq!(unique, ids, "every task was leased");
+
+    // Reaping: every lease lapsed (1 s leases, "now" 10 s on); four reapers
+    // at once, two on each store.
+    let later = now_ms() + 10_000;
+    let mut reapers = tokio::task::JoinSet::new();
+    for r in 0..4 {
+        let store = if r % 2 == 0 { a.clone() } else { b.clone() };
+        reapers.spawn(async move { step("reap", store.requeue_expired(later)).await.unwrap() });
+    }
+    let mut reaped: Vec<String> = Vec::new();
+    while let Some(got) = reapers.join_next().await {
+        reaped.extend(got.unwrap());
+    }
+    reaped.sort();
+    let unique_reaped: std::collections::BTreeSet<_> = reaped.iter().cloned().collect();
+    assert_eq!(unique_reaped.len(), reaped.len(), "a lapsed lease was reaped twice");
+    assert_eq!(unique_reaped, ids, "every lapsed lease was reaped");
+    for id in ids.iter().take(10) {
+        let t = step("task", b.task(id)).await.unwrap();
+        assert_eq!((t.state, t.attempts), (TaskState::Queued, 1), "{id}");
+        let events = step("events", a.events_after(id, 0, 100)).await.unwrap();
+        let states: Vec<_> = events
+            .iter()
+            .filter_map(|e| match &e.event {
+                EventBody::State(s) => Some(*s),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            states,
+            [TaskState::Queued, TaskState::Leased, TaskState::Queued],
+            "{id}"
+        );
+        let seqs: Vec<u64> = events.iter().map(|e| e.seq).collect();
+        assert_eq!(
+            seqs,
+            (1..=events.len() as u64).collect::<Vec<_>>(),
+            "{id}: events numbered once each"
+        );
+    }
+
+    // Completion through both stores at once, with the same lease.
+    let l = step("lease", a.lease("w-done", &[], 30)).await.unwrap().unwrap();
+    let ok = Outcome {
+        success: false,
+        error: "stopped by the test".into(),
+        ..Default::default()
+    };
+    let (ra, rb) = tokio::join!(a.complete(&l.lease_id, &ok), b.complete(&l.lease_id, &ok));
+    let (ra, rb) = (ra.unwrap(), rb.unwrap());
+    assert_eq!(ra, rb);
+    assert_eq!(ra.state, TaskState::Failed);
+    let finals = step("events", b.events_after(&l.task.id, 0, 100))
+        .await
+        .unwrap()
+        .into_iter()
+        .filter(|e| matches!(e.event, EventBody::State(TaskState::Failed)))
+        .count();
+    assert_eq!(finals, 1, "the completion was recorded once");
+}
+
+/// With an object-store directory, weights and checkpoints above the
+/// inline limit are files named by their sha256 (their rows hold no
+/// bytes), read back checked against the row; smaller ones stay in the
+/// row; a replaced checkpoint's file goes; a changed file is corrupt; a
+/// store without the directory says it needs one.
+async fn large_artefacts_go_to_the_blob_directory_and_are_checked_when_read(dir: TestDb) {
+    let blob_dir = dir.dir.path().join("blobs");
+    let options = StoreOptions {
+        blob_dir: Some(blob_dir.clone()),
+        blob_inline_max: 16,
+        ..StoreOptions::default()
+    };
+    let store = step("open", Store::open(&dir.db, options)).await.unwrap();
+    let blobs = switchpush_server::store::BlobDir::open(&blob_dir).unwrap();
+    let new = |weights: &[u8]| NewModelVersion {
+        object: "T".into(),
+        object_version: 1,
+        method: Method::SpMpc,
+        seed: 1,
+        hyperparameters_json: "{}".into(),
+        metrics_json: "{}".into(),
+        parent_id: None,
+        weights: weights.to_vec(),
+        expected_sha256: None,
+        task_id: None,
+        lease_id: None,
+    };
+    let row_bytes = |id: String| {
+        let pool = store.pool().clone();
+        async move {
+            let n: i64 = sqlx::query_scalar("SELECT length(weights) FROM model_versions WHERE id = $1")
+                .bind(id)
+                .fetch_one(&pool)
+                .await
+                .unwrap();
+            n
+        }
+    };
+    let big = vec![7u8; 100];
+    let m = step("insert", store.insert_model_version(&new(&big))).await.unwrap();
+    assert_eq!(m.size_bytes, 100);
+    assert!(blobs.path_of(&m.sha256).is_file());
+    assert_eq!(row_bytes(m.id.clone()).await, 0, "the row holds no bytes");
+    assert_eq!(step("weights", store.model_weights(&m.id)).await.unwrap(), big);
+    let small = step("insert", store.insert_model_version(&new(b"tiny"))).await.unwrap();
+    assert_eq!(row_bytes(small.id.clone()).await, 4);
+    assert!(!blobs.path_of(&small.sha256).exists());
+    assert_eq!(step("weights", store.model_weights(&small.id)).await.unwrap(), b"tiny");
+
+    // Checkpoints: a file each, the replaced one removed.
+    step("submit", store.submit(&train_spec("T", 1, 9), None))
+        .await
+        .unwrap();
+    let l = step("lease", store.lease("w", &[TaskKind::Train], 30))
+        .await
+        .unwrap()
+        .unwrap();
+    let (one, two) = (vec![1u8; 64], vec![2u8; 64]);
+    step("put", store.put_checkpoint(&l.lease_id, 1, &one, None))
+        .await
+        .unwrap();
+    let one_sha = hex_sha(&one);
+    assert!(blobs.path_of(&one_sha).is_file());
+    step("put", store.put_checkpoint(&l.lease_id, 2, &two, None))
+        .await
+        .unwrap();
+    assert!(
+        !blobs.path_of(&one_sha).exists(),
+        "the replaced checkpoint's file is removed"
+    );
+    let c = step("get", store.checkpoint(&l.lease_id)).await.unwrap().unwrap();
+    assert_eq!((c.epoch, c.data), (2, two.clone()));
+
+    // A changed file is never served.
+    std::fs::write(blobs.path_of(&m.sha256), vec![8u8; 100]).unwrap();
+    let e = step("weights", store.model_weights(&m.id)).await.unwrap_err();
+    assert!(matches!(e, StoreError::Corrupt { .. }), "{e}");
+    store.close().await;
+
+    // Without the directory, the store says what it needs.
+    let bare = open(&dir).await;
+    let e = step("weights", bare.model_weights(&m.id))
+        .await
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("--blob-dir"), "{e}");
+    assert_eq!(step("weights", bare.model_weights(&small.id)).await.unwrap(), b"tiny");
+}
+
+fn hex_sha(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    hex::encode(sha2::Sha256::digest(bytes))
 }
