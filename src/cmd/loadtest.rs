@@ -14,7 +14,10 @@
 //!   point (in parallel) before the solve.
 //!
 //! Without `--server` it starts its own server on 127.0.0.1 ephemeral ports
-//! with a temporary database, and stops it at the end; for the `model` kind
+//! with a temporary SQLite database (or on `--db`, which may be a
+//! PostgreSQL database; `--servers N` starts N servers on it, and the
+//! clients and submitters are spread over them in turn), and stops it at
+//! the end; for the `model` kind
 //! it first trains an SP-MPC model of T there with an in-process worker
 //! (about a second), which it stops before the load begins, so the
 //! submitted tasks stay queued. With `--server`, the `model` kind needs
@@ -25,6 +28,7 @@ use clap::Args;
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 use switchpush_sdk::{Client, proto as pb};
+use switchpush_server::store::{Backend, Database};
 
 #[derive(Args)]
 pub struct LoadtestArgs {
@@ -54,6 +58,14 @@ pub struct LoadtestArgs {
     /// --server one is trained in-process when this is left out.
     #[arg(long)]
     model: Option<String>,
+    /// The in-process servers' database (a file path, sqlite://… or
+    /// postgres://…) [default: a temporary SQLite file].
+    #[arg(long, value_name = "PATH_OR_URL", conflicts_with = "server")]
+    db: Option<String>,
+    /// In-process servers on --db, 1 to 8; more than one needs a PostgreSQL
+    /// --db (an SQLite file has one server).
+    #[arg(long, default_value_t = 1, conflicts_with = "server")]
+    servers: usize,
 }
 
 /// A kind of Plan call.
@@ -87,6 +99,23 @@ pub fn run(a: LoadtestArgs) -> Result<()> {
     if a.submitters == 0 || a.submitters > 4096 {
         bail!("--submitters: must be 1 to 4096, got {}", a.submitters);
     }
+    if a.servers == 0 || a.servers > 8 {
+        bail!("--servers: must be 1 to 8, got {}", a.servers);
+    }
+    if let Some(db) = &a.db {
+        let db = Database::parse(db).context("--db")?;
+        if a.servers > 1 && db.backend() != Backend::Postgres {
+            bail!(
+                "--servers: {} servers need a PostgreSQL --db (an SQLite file has one server)",
+                a.servers
+            );
+        }
+    } else if a.servers > 1 {
+        bail!(
+            "--servers: {} servers need a PostgreSQL --db (an SQLite file has one server)",
+            a.servers
+        );
+    }
     if a.plan.is_empty() {
         bail!("--plan: name at least one of fixed, model, greedy");
     }
@@ -101,35 +130,46 @@ pub fn run(a: LoadtestArgs) -> Result<()> {
 }
 
 async fn load(a: LoadtestArgs) -> Result<()> {
-    let (url, server) = match &a.server {
-        Some(url) => (url.clone(), None),
+    let (urls, server) = match &a.server {
+        Some(url) => (vec![url.clone()], None),
         None => {
             let dir = std::env::temp_dir().join(format!("switchpush-loadtest-{}", std::process::id()));
             std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-            let grpc = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
-            let http = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
-            let url = format!("http://{}", grpc.local_addr()?);
-            let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-            let config = switchpush_server::ServerConfig::new(dir.join("loadtest.db"));
-            let handle = tokio::spawn(switchpush_server::serve(config, grpc, http, async move {
-                let _ = rx.await;
-            }));
-            (url, Some((tx, handle, dir)))
+            let db = match &a.db {
+                Some(db) => Database::parse(db).context("--db")?,
+                None => Database::Sqlite(dir.join("loadtest.db")),
+            };
+            let mut urls = Vec::new();
+            let mut stops = Vec::new();
+            for _ in 0..a.servers {
+                let grpc = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+                let http = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+                urls.push(format!("http://{}", grpc.local_addr()?));
+                let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+                let config = switchpush_server::ServerConfig::new(&db);
+                let handle = tokio::spawn(switchpush_server::serve(config, grpc, http, async move {
+                    let _ = rx.await;
+                }));
+                stops.push((tx, handle));
+            }
+            println!("loadtest: {} in-process server(s) on {db}", a.servers);
+            (urls, Some((stops, dir)))
         }
     };
+    let url = urls[0].clone();
     let first = connect(&url, &a.token).await?;
 
     // Phase 1: Plan, each kind for --seconds.
     let model = match (&a.model, a.plan.contains(&PlanKind::Model)) {
         (Some(m), _) => m.clone(),
         (None, true) => match &server {
-            Some((_, _, dir)) => train_model(&url, &a.token, &first, dir).await?,
+            Some((_, dir)) => train_model(&url, &a.token, &first, dir).await?,
             None => String::new(),
         },
         (None, false) => String::new(),
     };
     for &kind in &a.plan {
-        plan_phase(&a, &url, &first, kind, &model).await?;
+        plan_phase(&a, &urls, &first, kind, &model).await?;
     }
 
     // Phase 2: submit tasks, then list them all back.
@@ -139,7 +179,7 @@ async fn load(a: LoadtestArgs) -> Result<()> {
         let per = a.tasks.div_ceil(a.submitters);
         let mut subs = Vec::new();
         for s in 0..a.submitters {
-            let client = connect(&url, &a.token).await?;
+            let client = connect(&urls[s % urls.len()], &a.token).await?;
             let n = per.min(a.tasks.saturating_sub(s * per));
             subs.push(tokio::spawn(async move {
                 let mut ids = Vec::with_capacity(n);
@@ -190,9 +230,11 @@ async fn load(a: LoadtestArgs) -> Result<()> {
             );
         }
     }
-    if let Some((tx, handle, dir)) = server {
-        let _ = tx.send(());
-        handle.await?.context("the in-process server")?;
+    if let Some((stops, dir)) = server {
+        for (tx, handle) in stops {
+            let _ = tx.send(());
+            handle.await?.context("the in-process server")?;
+        }
         std::fs::remove_dir_all(&dir).ok();
     }
     Ok(())
@@ -225,7 +267,7 @@ fn plan_request(kind: PlanKind, model: &str) -> pb::PlanRequest {
 
 /// `--clients` clients calling Plan of one kind for `--seconds`; prints
 /// calls/s and latency percentiles.
-async fn plan_phase(a: &LoadtestArgs, url: &str, first: &Client, kind: PlanKind, model: &str) -> Result<()> {
+async fn plan_phase(a: &LoadtestArgs, urls: &[String], first: &Client, kind: PlanKind, model: &str) -> Result<()> {
     let request = plan_request(kind, model);
     first
         .plan(request.clone())
@@ -233,8 +275,8 @@ async fn plan_phase(a: &LoadtestArgs, url: &str, first: &Client, kind: PlanKind,
         .with_context(|| format!("a first Plan call ({})", kind.name()))?;
     let deadline = Instant::now() + Duration::from_secs_f64(a.seconds);
     let mut workers = Vec::new();
-    for _ in 0..a.clients {
-        let client = connect(url, &a.token).await?;
+    for c in 0..a.clients {
+        let client = connect(&urls[c % urls.len()], &a.token).await?;
         let req = request.clone();
         workers.push(tokio::spawn(async move {
             let mut lat = Vec::new();
