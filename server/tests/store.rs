@@ -1021,7 +1021,8 @@ async fn postgres_two_stores_on_one_database_never_lease_a_task_twice_or_reap_it
     two_stores_on_one_database_never_lease_a_task_twice_or_reap_it_twice(TestDb::postgres("two_stores").await).await
 }
 
-/// Two stores on one database, as two servers are: 120 tasks leased by 8
+/// Two stores on one database, as two servers are: an event committed
+/// through one is announced to the other's watchers; 120 tasks leased by 8
 /// workers split between them are each leased once; their leases, lapsed,
 /// are each ended by exactly one of four reapers running at once on both;
 /// and a completion sent through both at once is recorded once.
@@ -1029,6 +1030,22 @@ async fn two_stores_on_one_database_never_lease_a_task_twice_or_reap_it_twice(di
     const TASKS: usize = 120;
     let a = open(&dir).await;
     let b = open(&dir).await;
+    // An event committed through one store reaches the other's watchers
+    // (LISTEN/NOTIFY), without waiting for their one-second poll.
+    let mut heard = b.subscribe();
+    let (first, _) = step("submit", a.submit(&eval_spec(u64::MAX), None)).await.unwrap();
+    let t0 = std::time::Instant::now();
+    step("notified through the other store", async {
+        while heard.recv().await.unwrap() != first.id {}
+    })
+    .await;
+    assert!(
+        t0.elapsed() < std::time::Duration::from_millis(900),
+        "{:?}",
+        t0.elapsed()
+    );
+    drop(heard);
+    a.cancel(&first.id).await.unwrap();
     let mut ids = std::collections::BTreeSet::new();
     for i in 0..TASKS {
         let store = if i % 2 == 0 { &a } else { &b };
