@@ -3,10 +3,11 @@
 //! The switchpush service: the `switchpush.v1` gRPC API (tonic) with
 //! standard health and reflection services, a REST mirror of it as JSON
 //! (axum, with an OpenAPI document), bearer-token authentication with client
-//! and worker roles, and the SQLite store (sqlx) behind the task queue.
+//! and worker roles, and the store (sqlx; SQLite or PostgreSQL) behind the
+//! task queue.
 //!
 //! - [`server`]: [`ServerConfig`] and [`serve`], the entry point.
-//! - [`store`]: the SQLite store, its leases and the reaper's query.
+//! - [`store`]: the store on SQLite or PostgreSQL, its leases and the reaper.
 //! - [`api`]: the service layer both APIs call; [`episodes`]: uploaded and
 //!   stored episodes.
 //! - [`grpc`], [`rest`]: the two front ends.

@@ -1,5 +1,5 @@
-//! `switchpush serve`: the server (gRPC and REST over one SQLite file) with
-//! one embedded worker by default, until Ctrl-C.
+//! `switchpush serve`: the server (gRPC and REST over an SQLite file or a
+//! PostgreSQL database) with one embedded worker by default, until Ctrl-C.
 //!
 //! Settings come from flags, then environment variables, then the
 //! `[serve]` table of a TOML `--config` file, then the defaults (the first
