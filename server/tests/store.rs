@@ -1046,6 +1046,18 @@ async fn two_stores_on_one_database_never_lease_a_task_twice_or_reap_it_twice(di
     );
     drop(heard);
     a.cancel(&first.id).await.unwrap();
+
+    // One idempotency key sent through both stores at once, ten times over:
+    // one task each time, both answers naming it.
+    for k in 0..10 {
+        let key = format!("twice-{k}");
+        let spec = eval_spec(1000 + k);
+        let (ra, rb) = tokio::join!(a.submit(&spec, Some(&key)), b.submit(&spec, Some(&key)));
+        let ((ta, newa), (tb, newb)) = (ra.unwrap(), rb.unwrap());
+        assert_eq!(ta.id, tb.id, "{key}");
+        assert!(newa ^ newb, "{key}: exactly one made it ({newa}, {newb})");
+        a.cancel(&ta.id).await.unwrap();
+    }
     let mut ids = std::collections::BTreeSet::new();
     for i in 0..TASKS {
         let store = if i % 2 == 0 { &a } else { &b };

@@ -73,21 +73,10 @@ impl Store {
         }
         let spec_json = serde_json::to_string(spec).map_err(|e| corrupt("task spec", e))?;
         let (_g, mut tx) = self.begin().await?;
-        if let Some(key) = idempotency_key {
-            let row = sqlx::query(&format!("SELECT {TASK_COLUMNS} FROM tasks WHERE idempotency_key = $1"))
-                .bind(key)
-                .fetch_optional(&mut *tx)
-                .await?;
-            if let Some(row) = row {
-                let task = task_from_row(&row)?;
-                if task.spec().as_ref() != Some(spec) {
-                    return Err(StoreError::Conflict {
-                        field: "idempotency_key",
-                        message: format!("{key:?} was already used for task {} with a different spec", task.id),
-                    });
-                }
-                return Ok((task, false));
-            }
+        if let Some(key) = idempotency_key
+            && let Some(task) = Self::keyed_task(&mut tx, key, spec).await?
+        {
+            return Ok((task, false));
         }
         let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM object_versions WHERE name = $1 AND version = $2")
             .bind(object)
@@ -102,9 +91,12 @@ impl Store {
         }
         let id = new_id();
         let now = now_ms();
-        sqlx::query(
+        // Two submissions with one key at once (a client retrying through
+        // another server): the second waits for the first and inserts
+        // nothing, then returns the first's task.
+        let inserted = sqlx::query(
             "INSERT INTO tasks (id, kind, state, spec_json, object, object_version, idempotency_key, created_ms, \
-             updated_ms) VALUES ($1, $2, 'queued', $3, $4, $5, $6, $7, $8)",
+             updated_ms) VALUES ($1, $2, 'queued', $3, $4, $5, $6, $7, $8) ON CONFLICT (idempotency_key) DO NOTHING",
         )
         .bind(&id)
         .bind(spec.kind().as_db())
@@ -116,6 +108,17 @@ impl Store {
         .bind(now)
         .execute(&mut *tx)
         .await?;
+        if inserted.rows_affected() == 0
+            && let Some(key) = idempotency_key
+        {
+            let task = Self::keyed_task(&mut tx, key, spec)
+                .await?
+                .ok_or_else(|| StoreError::NotFound {
+                    field: "idempotency_key",
+                    what: format!("the task of key {}", echo(key)),
+                })?;
+            return Ok((task, false));
+        }
         self.append_event(&mut tx, &id, now, &EventBody::State(TaskState::Queued))
             .await?;
         let task = Self::task_in(&mut tx, &id).await?.ok_or_else(|| StoreError::NotFound {
@@ -125,6 +128,24 @@ impl Store {
         tx.commit().await?;
         self.notify(&id);
         Ok((task, true))
+    }
+
+    /// The task submitted with idempotency key `key`, if any; a conflict
+    /// when its spec is not `spec`.
+    async fn keyed_task(tx: &mut Tx<'_>, key: &str, spec: &TaskSpec) -> Result<Option<Task>> {
+        let row = sqlx::query(&format!("SELECT {TASK_COLUMNS} FROM tasks WHERE idempotency_key = $1"))
+            .bind(key)
+            .fetch_optional(&mut **tx)
+            .await?;
+        let Some(row) = row else { return Ok(None) };
+        let task = task_from_row(&row)?;
+        if task.spec().as_ref() != Some(spec) {
+            return Err(StoreError::Conflict {
+                field: "idempotency_key",
+                message: format!("{key:?} was already used for task {} with a different spec", task.id),
+            });
+        }
+        Ok(Some(task))
     }
 
     /// A task by id.
