@@ -262,8 +262,10 @@ pub enum ServerError {
     /// A configuration value that cannot be used.
     #[error("{field}: {message}")]
     Config { field: &'static str, message: String },
+    /// The store could not be opened (its message says why; it is not
+    /// also given as the source, so a chained report says it once).
     #[error("store: {0}")]
-    Store(#[from] StoreError),
+    Store(StoreError),
     #[error("listener: {0}")]
     Io(#[from] std::io::Error),
     #[error("grpc: {0}")]
@@ -274,9 +276,23 @@ pub enum ServerError {
     Join(String),
 }
 
+impl From<StoreError> for ServerError {
+    fn from(e: StoreError) -> ServerError {
+        ServerError::Store(e)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_start_up_store_error_says_why_once() {
+        let e = ServerError::from(StoreError::Location("postgres://u@h/db: connection refused".into()));
+        assert_eq!(e.to_string(), "store: db: postgres://u@h/db: connection refused");
+        // No source: a chained report ({:#}, anyhow) does not repeat it.
+        assert!(std::error::Error::source(&e).is_none());
+    }
 
     #[test]
     fn messages_and_echoes_are_cut_on_char_boundaries_and_say_the_size() {
