@@ -9,102 +9,14 @@
 
 mod common;
 
-use common::step;
-use std::io::{BufRead, BufReader};
-use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use common::{Serve, step};
 use std::time::Duration;
 use switchpush_core::Object;
 use switchpush_core::executor::ExecConfig;
 use switchpush_core::learn::{TrainConfig, Trainer};
+use switchpush_sdk::AuthChannel;
 use switchpush_sdk::proto::{self as pb, task_event::Event, worker_service_client::WorkerServiceClient};
-use switchpush_sdk::{AuthChannel, Bearer, Client};
 use tokio_stream::StreamExt;
-
-/// A `switchpush serve --no-worker` child on ephemeral loopback ports,
-/// killed with SIGKILL on drop.
-struct Serve {
-    child: Child,
-    grpc: String,
-}
-
-impl Serve {
-    /// Starts it on `db` and waits for the line saying where it listens.
-    async fn start(db: &Path) -> Serve {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_switchpush"))
-            .arg("serve")
-            .arg("--db")
-            .arg(db)
-            .args([
-                "--grpc-addr",
-                "127.0.0.1:0",
-                "--http-addr",
-                "127.0.0.1:0",
-                "--no-worker",
-            ])
-            .env_remove("SWITCHPUSH_CONFIG")
-            .env_remove("SWITCHPUSH_DB")
-            .env_remove("SWITCHPUSH_GRPC_ADDR")
-            .env_remove("SWITCHPUSH_HTTP_ADDR")
-            .env_remove("SWITCHPUSH_CLIENT_TOKENS")
-            .env_remove("SWITCHPUSH_WORKER_TOKENS")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("spawn switchpush serve");
-        let stdout = child.stdout.take().expect("stdout");
-        let (tx, rx) = tokio::sync::oneshot::channel();
-        // Read the first line, then keep draining so the child never blocks.
-        std::thread::spawn(move || {
-            let mut lines = BufReader::new(stdout).lines();
-            let first = lines.next().and_then(Result::ok).unwrap_or_default();
-            let _ = tx.send(first);
-            for _ in lines {}
-        });
-        let line = step("serve start", 30, rx).await.expect("a line");
-        // "switchpush serving gRPC on 127.0.0.1:PORT, REST on http://…"
-        let grpc = line
-            .strip_prefix("switchpush serving gRPC on ")
-            .and_then(|rest| rest.split(',').next())
-            .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-            .to_string();
-        Serve {
-            child,
-            grpc: format!("http://{grpc}"),
-        }
-    }
-
-    async fn client(&self) -> Client {
-        step("connect", 20, async {
-            loop {
-                match Client::connect(&self.grpc, None).await {
-                    Ok(c) => return c,
-                    Err(_) => tokio::time::sleep(Duration::from_millis(50)).await,
-                }
-            }
-        })
-        .await
-    }
-
-    fn worker(&self) -> WorkerServiceClient<AuthChannel> {
-        let channel = switchpush_sdk::lazy_channel(&self.grpc).expect("channel");
-        WorkerServiceClient::with_interceptor(channel, Bearer::new(None).expect("bearer"))
-            .max_encoding_message_size(64 << 20)
-    }
-
-    /// kill -9: no shutdown, no flush, nothing completed.
-    fn kill(mut self) {
-        self.child.kill().expect("SIGKILL");
-        let _ = self.child.wait();
-    }
-}
-
-impl Drop for Serve {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 fn model_file(seed: u64) -> Vec<u8> {
     let object = Object::builtin("T").expect("builtin");
@@ -179,7 +91,7 @@ async fn a_killed_server_restarts_with_everything_exactly_once() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("temp dir");
     let db = dir.join("kill.db");
-    let first = Serve::start(&db).await;
+    let mut first = Serve::start(&db).await;
     let c = first.client().await;
     let mut w = first.worker();
 
@@ -239,7 +151,7 @@ async fn a_killed_server_restarts_with_everything_exactly_once() {
     // kill -9, then a new server on the same file.
     drop((c, w));
     first.kill();
-    let second = Serve::start(&db).await;
+    let mut second = Serve::start(&db).await;
     let c = second.client().await;
     let mut w = second.worker();
 

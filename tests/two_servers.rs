@@ -10,15 +10,12 @@
 
 mod common;
 
-use common::step;
+use common::{Serve, step, worker_client};
 use std::collections::{BTreeMap, BTreeSet};
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Duration;
-use switchpush_sdk::proto::{self as pb, worker_service_client::WorkerServiceClient};
-use switchpush_sdk::{AuthChannel, Bearer, Client};
+use switchpush_sdk::proto as pb;
 
 const TASKS: usize = 10_000;
 /// Submitters and workers on each server.
@@ -26,83 +23,6 @@ const SUBMITTERS: usize = 4;
 const WORKERS: usize = 3;
 /// Short leases, so a lease held through the killed server lapses soon.
 const LEASE_SECONDS: u32 = 2;
-
-/// A `switchpush serve --no-worker` child, killed with SIGKILL on drop.
-struct Serve {
-    child: Child,
-    grpc: String,
-}
-
-impl Serve {
-    async fn start(db: &str) -> Serve {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_switchpush"))
-            .args(["serve", "--db", db])
-            .args([
-                "--grpc-addr",
-                "127.0.0.1:0",
-                "--http-addr",
-                "127.0.0.1:0",
-                "--no-worker",
-            ])
-            .env_remove("SWITCHPUSH_CONFIG")
-            .env_remove("SWITCHPUSH_DB")
-            .env_remove("SWITCHPUSH_GRPC_ADDR")
-            .env_remove("SWITCHPUSH_HTTP_ADDR")
-            .env_remove("SWITCHPUSH_CLIENT_TOKENS")
-            .env_remove("SWITCHPUSH_WORKER_TOKENS")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("spawn switchpush serve");
-        let stdout = child.stdout.take().expect("stdout");
-        let (tx, rx) = tokio::sync::oneshot::channel();
-        std::thread::spawn(move || {
-            let mut lines = BufReader::new(stdout).lines();
-            let first = lines.next().and_then(Result::ok).unwrap_or_default();
-            let _ = tx.send(first);
-            for _ in lines {}
-        });
-        let line = step("serve start", 60, rx).await.expect("a line");
-        let grpc = line
-            .strip_prefix("switchpush serving gRPC on ")
-            .and_then(|rest| rest.split(',').next())
-            .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-            .to_string();
-        Serve {
-            child,
-            grpc: format!("http://{grpc}"),
-        }
-    }
-
-    async fn client(&self) -> Client {
-        step("connect", 20, async {
-            loop {
-                match Client::connect(&self.grpc, None).await {
-                    Ok(c) => return c,
-                    Err(_) => tokio::time::sleep(Duration::from_millis(50)).await,
-                }
-            }
-        })
-        .await
-    }
-
-    fn kill(&mut self) {
-        self.child.kill().expect("SIGKILL");
-        let _ = self.child.wait();
-    }
-}
-
-impl Drop for Serve {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn worker_client(url: &str) -> WorkerServiceClient<AuthChannel> {
-    let channel = switchpush_sdk::lazy_channel(url).expect("channel");
-    WorkerServiceClient::with_interceptor(channel, Bearer::new(None).expect("bearer"))
-}
 
 fn spec(i: usize) -> pb::submit_task_request::Spec {
     pb::submit_task_request::Spec::Evaluate(pb::EvaluateSpec {

@@ -60,8 +60,8 @@ pub struct LoadtestArgs {
     model: Option<String>,
     /// The in-process servers' database (a file path, sqlite://… or
     /// postgres://…) [default: a temporary SQLite file].
-    #[arg(long, value_name = "PATH_OR_URL", conflicts_with = "server")]
-    db: Option<String>,
+    #[arg(long, value_name = "PATH_OR_URL", conflicts_with = "server", value_parser = Database::parse)]
+    db: Option<Database>,
     /// In-process servers on --db, 1 to 8; more than one needs a PostgreSQL
     /// --db (an SQLite file has one server).
     #[arg(long, default_value_t = 1, conflicts_with = "server")]
@@ -102,15 +102,7 @@ pub fn run(a: LoadtestArgs) -> Result<()> {
     if a.servers == 0 || a.servers > 8 {
         bail!("--servers: must be 1 to 8, got {}", a.servers);
     }
-    if let Some(db) = &a.db {
-        let db = Database::parse(db).context("--db")?;
-        if a.servers > 1 && db.backend() != Backend::Postgres {
-            bail!(
-                "--servers: {} servers need a PostgreSQL --db (an SQLite file has one server)",
-                a.servers
-            );
-        }
-    } else if a.servers > 1 {
+    if a.servers > 1 && a.db.as_ref().map(Database::backend) != Some(Backend::Postgres) {
         bail!(
             "--servers: {} servers need a PostgreSQL --db (an SQLite file has one server)",
             a.servers
@@ -135,10 +127,9 @@ async fn load(a: LoadtestArgs) -> Result<()> {
         None => {
             let dir = std::env::temp_dir().join(format!("switchpush-loadtest-{}", std::process::id()));
             std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-            let db = match &a.db {
-                Some(db) => Database::parse(db).context("--db")?,
-                None => Database::Sqlite(dir.join("loadtest.db")),
-            };
+            let db =
+                a.db.clone()
+                    .unwrap_or_else(|| Database::Sqlite(dir.join("loadtest.db")));
             let mut urls = Vec::new();
             let mut stops = Vec::new();
             for _ in 0..a.servers {

@@ -35,10 +35,16 @@ impl Store {
         }
         let (_g, mut tx) = self.begin().await?;
         let (task, _) = Self::active_lease(&mut tx, lease_id).await?;
-        let old: Option<String> = sqlx::query_scalar("SELECT sha256 FROM checkpoints WHERE task_id = $1")
-            .bind(&task.id)
-            .fetch_optional(&mut *tx)
-            .await?;
+        // The file of the checkpoint this replaces (only with a blob directory).
+        let old: Option<String> = match self.blobs {
+            Some(_) => {
+                sqlx::query_scalar("SELECT sha256 FROM checkpoints WHERE task_id = $1")
+                    .bind(&task.id)
+                    .fetch_optional(&mut *tx)
+                    .await?
+            }
+            None => None,
+        };
         let external = self.put_blob(data).await?;
         let (stored, sha): (&[u8], String) = match &external {
             Some(sha) => (&[], sha.clone()),
