@@ -133,6 +133,19 @@ pub struct Polygon {
     vertices: Vec<Point2<f64>>,
     area: f64,
     centroid: Point2<f64>,
+    /// Per edge `i`: `v_{i+1} − v_i` and its squared length, for
+    /// [`Polygon::project_to_boundary`] (the simulator's hottest loop).
+    edge_vecs: Vec<(Vector2<f64>, f64)>,
+}
+
+fn edge_vecs(v: &[Point2<f64>]) -> Vec<(Vector2<f64>, f64)> {
+    let n = v.len();
+    (0..n)
+        .map(|i| {
+            let ab = v[(i + 1) % n] - v[i];
+            (ab, ab.norm_squared())
+        })
+        .collect()
 }
 
 impl Polygon {
@@ -187,6 +200,7 @@ impl Polygon {
         let area = signed.abs();
         let centroid = centroid_of(&vertices, area);
         Ok(Polygon {
+            edge_vecs: edge_vecs(&vertices),
             vertices,
             area,
             centroid,
@@ -297,25 +311,30 @@ impl Polygon {
             t: 0.0,
             distance: f64::INFINITY,
         };
-        for (i, (a, b)) in self.edges().enumerate() {
-            let ab = b - a;
-            let t = ((q - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+        // Compared squared (the simulator's hottest loop): one square root
+        // at the end.
+        let mut best_sq = f64::INFINITY;
+        for (i, (a, &(ab, len_sq))) in self.vertices.iter().zip(&self.edge_vecs).enumerate() {
+            let t = ((q - a).dot(&ab) / len_sq).clamp(0.0, 1.0);
             let p = a + ab * t;
-            let d = (q - p).norm();
-            if d < best.distance {
+            let d_sq = (q - p).norm_squared();
+            if d_sq < best_sq {
+                best_sq = d_sq;
                 best = BoundaryPoint {
                     point: p,
                     edge: i,
                     t,
-                    distance: d,
+                    distance: d_sq,
                 };
             }
         }
+        best.distance = best.distance.sqrt();
         best
     }
 
-    /// Whether `q` is inside the polygon or on its boundary (crossing rule).
-    pub fn contains(&self, q: Point2<f64>) -> bool {
+    /// Whether `q` is strictly inside by the crossing rule (a point on the
+    /// boundary may fall either way).
+    fn crossing_inside(&self, q: Point2<f64>) -> bool {
         let mut inside = false;
         for (a, b) in self.edges() {
             if (a.y > q.y) != (b.y > q.y) {
@@ -325,7 +344,20 @@ impl Polygon {
                 }
             }
         }
-        inside || self.project_to_boundary(q).distance <= 1e-12
+        inside
+    }
+
+    /// Whether `q` is inside the polygon or on its boundary (crossing rule).
+    pub fn contains(&self, q: Point2<f64>) -> bool {
+        self.crossing_inside(q) || self.project_to_boundary(q).distance <= 1e-12
+    }
+
+    /// The closest boundary point to `q` and whether `q` is inside or on
+    /// the boundary ([`Polygon::contains`]), from one projection.
+    pub fn project_and_contains(&self, q: Point2<f64>) -> (BoundaryPoint, bool) {
+        let bp = self.project_to_boundary(q);
+        let inside = bp.distance <= 1e-12 || self.crossing_inside(q);
+        (bp, inside)
     }
 
     /// Unsigned distance from `q` to the boundary.
@@ -335,8 +367,8 @@ impl Polygon {
 
     /// Signed distance: negative inside, positive outside.
     pub fn signed_distance(&self, q: Point2<f64>) -> f64 {
-        let d = self.boundary_distance(q);
-        if self.contains(q) { -d } else { d }
+        let (bp, inside) = self.project_and_contains(q);
+        if inside { -bp.distance } else { bp.distance }
     }
 
     /// Distance from `q` to the polygon as a region (0 inside).
@@ -362,8 +394,9 @@ impl Polygon {
 
     /// This polygon moved rigidly by `pose` ({B} → {W}).
     pub fn transformed(&self, pose: &Pose) -> Polygon {
-        let vertices = self.vertices.iter().map(|p| pose.to_world(*p)).collect();
+        let vertices: Vec<_> = self.vertices.iter().map(|p| pose.to_world(*p)).collect();
         Polygon {
+            edge_vecs: edge_vecs(&vertices),
             vertices,
             area: self.area,
             centroid: pose.to_world(self.centroid),

@@ -477,8 +477,7 @@ impl Simulator {
     /// Closest boundary point to `q` (in {B}) and the unit normal pointing
     /// from the disk into the object there.
     fn closest_with_normal(&self, q: Point2<f64>) -> (Point2<f64>, Vector2<f64>, f64) {
-        let bp = self.polygon.project_to_boundary(q);
-        let inside = self.polygon.contains(q);
+        let (bp, inside) = self.polygon.project_and_contains(q);
         let sd = if inside { -bp.distance } else { bp.distance };
         let n = if inside || bp.distance < 1e-12 {
             self.polygon.inward_normal(bp.edge)
