@@ -110,9 +110,11 @@ fn replay(cases: &[Case], solver: MpcSolver) -> (Vec<Duration>, Vec<Vector2<f64>
 
 /// Both solvers on the same linearisations (`cross_check`, clarabel at
 /// 10⁻¹¹): the largest first-input difference (m), the largest relative cost
-/// difference, and how many problems the fast path handed over.
-fn agreement(cases: &[Case]) -> (f64, f64, usize) {
-    let (mut du, mut dj, mut handed) = (0.0f64, 0.0f64, 0);
+/// difference, how many problems the fast path handed over, and how many
+/// clarabel could not solve to 10⁻¹¹ (its `InsufficientProgress` near its
+/// precision's limit: no reference for that problem).
+fn agreement(cases: &[Case]) -> (f64, f64, usize, usize) {
+    let (mut du, mut dj, mut handed, mut no_reference) = (0.0f64, 0.0f64, 0, 0);
     for case in cases {
         let config = MpcConfig {
             tol: 1e-11,
@@ -120,7 +122,10 @@ fn agreement(cases: &[Case]) -> (f64, f64, usize) {
         };
         let mut mpc = controller_with(case, config);
         for &x in &case.states {
-            let check = mpc.cross_check(x, TARGET, &case.mcr).expect("solve");
+            let Ok(check) = mpc.cross_check(x, TARGET, &case.mcr) else {
+                no_reference += 1;
+                continue;
+            };
             match (&check.fast, check.fast_cost) {
                 (Ok(fast), Some(jf)) => {
                     du = du.max((fast.u[0] - check.clarabel.u[0]).norm());
@@ -132,7 +137,7 @@ fn agreement(cases: &[Case]) -> (f64, f64, usize) {
             }
         }
     }
-    (du, dj, handed)
+    (du, dj, handed, no_reference)
 }
 
 fn quantile(sorted: &[Duration], q: f64) -> f64 {
@@ -153,7 +158,7 @@ fn bench_mpc(c: &mut Criterion) {
         .zip(&ref_u)
         .map(|(a, b)| (a - b).norm())
         .fold(0.0, f64::max);
-    let (du, dj, cross_handed) = agreement(&cases);
+    let (du, dj, cross_handed, no_reference) = agreement(&cases);
     let report = |label: &str, t: &[Duration]| {
         eprintln!(
             "mpc step [{label}] over {} solves: median {:.1} µs, p99 {:.1} µs, max {:.1} µs",
@@ -171,7 +176,7 @@ fn bench_mpc(c: &mut Criterion) {
         fast.len()
     );
     eprintln!(
-        "mpc step, same linearisations (clarabel at 1e-11): first inputs differ by at most {du:.2e} m, costs by at most {dj:.2e} relative; {cross_handed} handed to clarabel"
+        "mpc step, same linearisations (clarabel at 1e-11): first inputs differ by at most {du:.2e} m, costs by at most {dj:.2e} relative; {cross_handed} handed to clarabel; {no_reference} without a reference (clarabel short of 1e-11)"
     );
 
     for (name, solver) in [

@@ -39,6 +39,16 @@
 //! leave the region on purpose, and the fast path hands the solve to
 //! clarabel ([`FastFailure::SlackNeeded`]), as it does when the iteration
 //! does not converge in [`SQP_MAX_ITER`] steps.
+//!
+//! ## Guessing the active set
+//! Every QP is first tried from a guess of its active set
+//! ([`DenseQp::try_active_set`]): the last solve's final one shifted a step
+//! as its plan is (the last step's rows repeated), or within an SQP the
+//! previous iterate's. Rows are matched by what they are ([`RowKey`]: the
+//! step, and which of its rows or its MCR cut), not by index, since the
+//! cut rows differ from QP to QP. An accepted guess is the QP's optimum
+//! (its KKT conditions are checked); a refused one costs two cheap rounds
+//! before the dual method starts from scratch.
 
 use super::dense_qp::{DenseQp, QpFailure};
 use super::{Contact, MpcConfig, Nominal};
@@ -126,6 +136,36 @@ pub(super) struct Condensed {
     prev_v: Vec<f64>,
     prev_lam: Vec<f64>,
     grad: Vec<f64>,
+    /// The active rows of the last QP solved, as [`RowKey`]s, and those of
+    /// the last solve's final QP (the next solve's guess, shifted a step).
+    keys: Vec<RowKey>,
+    prev_keys: Vec<RowKey>,
+    guess: Vec<usize>,
+}
+
+/// Rows per step of [`Condensed::linear_rows`]: the ray's equality or a
+/// second sticking row, one sticking row, and the four bounds.
+const ROWS_PER_STEP: usize = 6;
+
+/// A QP row by what it is rather than by its index, so that an active set
+/// carries over from one QP to the next: the step, and the row's place
+/// among that step's linear rows (below [`ROWS_PER_STEP`]) or
+/// [`ROWS_PER_STEP`] for the step's MCR cut.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct RowKey {
+    step: u16,
+    kind: u8,
+}
+
+/// Where a QP's guess of its active set comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Guess {
+    /// No guess: the dual method from the unconstrained minimum.
+    Cold,
+    /// The last solve's final active set, shifted a step as the plan is.
+    Shifted,
+    /// The active set of the QP just solved (the SQP's previous iterate).
+    Last,
 }
 
 impl Condensed {
@@ -147,6 +187,7 @@ impl Condensed {
         let r = self.solve_inner(config, contact, nom, com, target, s_mat, centre, warm, out);
         if r.is_err() {
             self.prev_lam.clear();
+            self.prev_keys.clear();
         }
         r
     }
@@ -208,6 +249,7 @@ impl Condensed {
         // that plan and its multipliers, shifted by one step (the relaxed
         // QP would only find the region binding again). Exact either way:
         // the SQP's fixed point is eq. 10's optimum.
+        let warm_guess = warm && self.prev_v.len() == nv;
         let warm = warm && self.prev_lam.len() == n && self.prev_v.len() == nv;
         let mut excess;
         if warm {
@@ -223,10 +265,8 @@ impl Condensed {
             self.h.clone_from(&self.h0);
             self.f.clone_from(&self.f0);
             self.linear_rows(config, contact);
-            changes = self
-                .qp
-                .solve(&mut self.h, &self.f, max_changes)
-                .map_err(FastFailure::Qp)?;
+            let guess = if warm_guess { Guess::Shifted } else { Guess::Cold };
+            changes = self.qp_solve(n, guess, false, max_changes).map_err(FastFailure::Qp)?;
             self.v.clear();
             self.v.extend_from_slice(self.qp.x());
             excess = self.excess(n, s_mat, centre);
@@ -297,7 +337,11 @@ impl Condensed {
                 // Every QP's region contains eq. 10's (the cuts are outer
                 // approximations), so an infeasible one proves that no plan
                 // stays inside: the slacks are needed.
-                changes += self.qp.solve(&mut self.h, &self.f, max_changes).map_err(|e| match e {
+                // The first iterate of a warm start is the last solve's
+                // plan, so its active set is the guess; after that (and
+                // after the relaxation) the previous QP's.
+                let guess = if it == 0 && warm { Guess::Shifted } else { Guess::Last };
+                changes += self.qp_solve(n, guess, true, max_changes).map_err(|e| match e {
                     QpFailure::Infeasible => FastFailure::McrUnreachable,
                     e => FastFailure::Qp(e),
                 })?;
@@ -338,9 +382,83 @@ impl Condensed {
             }
         }
         self.prev_v.clone_from(&self.v);
+        std::mem::swap(&mut self.prev_keys, &mut self.keys);
         out.clear();
         out.extend((0..n).map(|j| Vector2::new(self.v[2 * j] * dx, self.v[2 * j + 1] * dy)));
         Ok(changes as u32)
+    }
+
+    /// Solves the QP in `self.qp` with `self.h`, `self.f`: first by
+    /// trying the `guess` of its active set (one KKT solve, accepted only
+    /// when it is the optimum: [`DenseQp::try_active_set`]), else by the
+    /// dual method from scratch. Records the active set found in
+    /// `self.keys`. `cuts`: whether rows past the linear ones are the MCR
+    /// cuts of `self.cut_rows`. Returns the active-set changes taken (0
+    /// for an accepted guess).
+    fn qp_solve(&mut self, n: usize, guess: Guess, cuts: bool, max_changes: usize) -> Result<usize, QpFailure> {
+        let linear = ROWS_PER_STEP * n;
+        self.guess.clear();
+        let row_of = |key: RowKey, cut_rows: &[usize]| -> Option<usize> {
+            let step = key.step as usize;
+            if step >= n {
+                None
+            } else if (key.kind as usize) < ROWS_PER_STEP {
+                Some(step * ROWS_PER_STEP + key.kind as usize)
+            } else if cuts {
+                cut_rows.get(step).copied().filter(|&r| r != usize::MAX)
+            } else {
+                None
+            }
+        };
+        match guess {
+            Guess::Cold => {}
+            Guess::Last => {
+                for &k in &self.keys {
+                    self.guess.extend(row_of(k, &self.cut_rows));
+                }
+            }
+            Guess::Shifted => {
+                for &k in &self.prev_keys {
+                    let step = k.step as usize;
+                    if step >= 1 {
+                        self.guess.extend(row_of(
+                            RowKey {
+                                step: k.step - 1,
+                                kind: k.kind,
+                            },
+                            &self.cut_rows,
+                        ));
+                    }
+                    // The plan's last step repeats: so does its active set.
+                    if step + 1 == n {
+                        self.guess.extend(row_of(k, &self.cut_rows));
+                    }
+                }
+            }
+        }
+        let changes = if guess != Guess::Cold && self.qp.try_active_set(&self.h, &self.f, &self.guess) {
+            0
+        } else {
+            self.qp.solve(&mut self.h, &self.f, max_changes)?
+        };
+        self.keys.clear();
+        for &r in self.qp.active() {
+            let key = if r < linear {
+                RowKey {
+                    step: (r / ROWS_PER_STEP) as u16,
+                    kind: (r % ROWS_PER_STEP) as u8,
+                }
+            } else if let Some(step) = self.cut_rows.iter().position(|&c| c == r).filter(|_| cuts) {
+                RowKey {
+                    step: step as u16,
+                    kind: ROWS_PER_STEP as u8,
+                }
+            } else {
+                continue;
+            };
+            self.keys.push(key);
+        }
+        Ok(changes)
     }
 
     /// The input box, the sticking rows (`a·u ≤ 0`) and, for a ray, its
@@ -365,6 +483,7 @@ impl Condensed {
             qp.push_le(lo + 1, &[1.0], 1.0);
             qp.push_le(lo + 1, &[-1.0], 1.0);
         }
+        debug_assert_eq!(qp.rows_len(), ROWS_PER_STEP * n);
     }
 
     /// The largest `‖S (p_i − c)‖ − 1` of the current plan.

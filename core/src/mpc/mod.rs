@@ -53,14 +53,15 @@
 //! ## Two solvers, one problem
 //! - **The fast path** ([`MpcSolver::ActiveSet`], the default;
 //!   `mpc/condensed.rs`): the dynamics are condensed into the `2N` inputs and the
-//!   QP without the MCR cones is solved by Goldfarb and Idnani's dual
-//!   active-set method (`mpc/dense_qp.rs`). If every predicted position of its
+//!   QP without the MCR cones is solved from a guess of its active set (the
+//!   last step's, shifted), else by Goldfarb and Idnani's dual
+//!   active-set method (`mpc/dense_qp/`). If every predicted position of its
 //!   optimum lies in the MCR, that optimum is exactly eq. 10's (a relaxation
 //!   whose optimum is feasible is optimal); otherwise the region is imposed
 //!   exactly by sequential QPs with the cones linearised (Newton's method on
 //!   the KKT conditions). When eq. 10 would leave the region on purpose, or
 //!   anything but a clean solve comes back, the controller asks clarabel and
-//!   says why in [`MpcSolution::fallback`]. A median of about 30 µs for
+//!   says why in [`MpcSolution::fallback`]. A median of about 19 µs for
 //!   N = 10 (BENCHMARKS.md, issue 14).
 //! - **The reference** ([`MpcSolver::Clarabel`]; `mpc/sparse.rs`): the sparse
 //!   cone program in `u`, `x` and `s` (6N variables), solved by clarabel's

@@ -195,12 +195,21 @@ fn closed_loop_on_own_model_converges() {
     let mut x = start;
     let d0 = (x[0].hypot(x[1])).max(1e-12);
     let b = mpc.b_matrix();
-    for _ in 0..60 {
+    let mut guessed = 0;
+    for k in 0..60 {
         let sol = solve_both(&mut mpc, x, target, &mcr);
+        // After the first step the last step's active set, shifted, is
+        // usually the optimal one: the fast path then takes no active-set
+        // change at all (`dense_qp::DenseQp::try_active_set`), and its
+        // answer is still the one clarabel's is compared with above.
+        if k > 0 && sol.solver == MpcSolver::ActiveSet && sol.iterations == 0 {
+            guessed += 1;
+        }
         x = step(&b, x[2], Vector2::zeros(), x, sol.u[0]);
     }
     let d = x[0].hypot(x[1]);
     assert!(d < 0.2 * d0, "distance {d} from {d0}; state {x:?}");
+    assert!(guessed >= 30, "only {guessed} of 59 solves kept the shifted active set");
 }
 
 #[test]

@@ -27,6 +27,8 @@
 
 use std::fmt;
 
+mod guess;
+
 /// Why a solve ended without a solution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum QpFailure {
@@ -88,6 +90,8 @@ pub(crate) struct DenseQp {
     active: Vec<usize>,
     is_active: Vec<bool>,
     iq: usize,
+    /// Workspace of [`DenseQp::try_active_set`].
+    guess: guess::GuessWork,
 }
 
 /// Violation tolerance on `a·x − b` (the rows are normalised, the
@@ -130,8 +134,7 @@ impl DenseQp {
     }
 
     /// Number of constraint rows.
-    #[cfg(test)]
-    pub fn constraints(&self) -> usize {
+    pub fn rows_len(&self) -> usize {
         self.rows.len()
     }
 
@@ -270,19 +273,8 @@ impl DenseQp {
         self.iq = 0;
 
         // H = L Lᵀ (lower triangle of h, row-major).
-        for i in 0..n {
-            let (above, rest) = h.split_at_mut(i * n);
-            let row_i = &mut rest[..n];
-            for k in 0..i {
-                let row_k = &above[k * n..k * n + k + 1];
-                let s = row_i[k] - dot(&row_i[..k], &row_k[..k]);
-                row_i[k] = s / row_k[k];
-            }
-            let s = row_i[i] - dot(&row_i[..i], &row_i[..i]);
-            if !(s > 0.0 && s.is_finite()) {
-                return Err(QpFailure::NotPositiveDefinite);
-            }
-            row_i[i] = s.sqrt();
+        if !cholesky(h, n) {
+            return Err(QpFailure::NotPositiveDefinite);
         }
         // J = L⁻ᵀ: column c of J is row c of L⁻¹. Solve L y = e_c for each c
         // (y = column c of L⁻¹, zero above c), and scatter it into row c
@@ -422,6 +414,11 @@ impl DenseQp {
             .map_or(0.0, |k| self.mult[k] * self.rows[i].scale)
     }
 
+    /// The rows active at the last solution (in no particular order).
+    pub fn active(&self) -> &[usize] {
+        &self.active
+    }
+
     /// Row `i`'s normalised coefficients over all variables, and its `b`.
     #[cfg(test)]
     pub fn row(&self, i: usize) -> (Vec<f64>, f64) {
@@ -434,6 +431,25 @@ impl DenseQp {
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(a, b)| a * b).sum()
+}
+
+/// `M = L Lᵀ` in place (row-major `k × k`, lower triangle read and
+/// written); false when `M` is not numerically positive definite.
+fn cholesky(m: &mut [f64], k: usize) -> bool {
+    for i in 0..k {
+        let (above, rest) = m.split_at_mut(i * k);
+        let row_i = &mut rest[..k];
+        for p in 0..i {
+            let row_p = &above[p * k..p * k + p + 1];
+            row_i[p] = (row_i[p] - dot(&row_i[..p], &row_p[..p])) / row_p[p];
+        }
+        let s = row_i[i] - dot(&row_i[..i], &row_i[..i]);
+        if !(s > 0.0 && s.is_finite()) {
+            return false;
+        }
+        row_i[i] = s.sqrt();
+    }
+    true
 }
 
 /// Applies the rotation `(c, s)` to columns `p` and `q` of the column-major
@@ -464,7 +480,7 @@ mod tests {
             .map(|i| (0..n).map(|k| h[i * n + k] * x[k]).sum::<f64>() + f[i])
             .collect();
         let scale = g.iter().map(|v| v.abs()).fold(1.0, f64::max);
-        for i in 0..qp.constraints() {
+        for i in 0..qp.rows_len() {
             let (a, b) = qp.row(i);
             let ax: f64 = a.iter().zip(x).map(|(a, x)| a * x).sum();
             // The normalised row's multiplier.
@@ -506,39 +522,121 @@ mod tests {
         assert_eq!(qp.x(), &[-1.0, 3.0]);
     }
 
+    /// A random problem in the shape of the MPC's: `H = M Mᵀ + n I/10`
+    /// and `f` large, so that the unconstrained optimum is far outside the
+    /// box and many bounds are active; pairwise cones on consecutive
+    /// variables; and, every third case, one equality. Returns `H`, `f`.
+    fn random_problem(qp: &mut DenseQp, rng: &mut ChaCha8Rng, case: usize) -> (Vec<f64>, Vec<f64>) {
+        let n = 2 + case % 19;
+        let m: Vec<f64> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut h0 = vec![0.0; n * n];
+        for i in 0..n {
+            for k in 0..n {
+                h0[i * n + k] = (0..n).map(|p| m[i * n + p] * m[k * n + p]).sum::<f64>();
+            }
+            h0[i * n + i] += 0.1 * n as f64;
+        }
+        let f: Vec<f64> = (0..n).map(|_| rng.random_range(-20.0..20.0)).collect();
+        qp.reset(n);
+        for k in 0..n {
+            qp.push_le(k, &[1.0], 1.0);
+            qp.push_le(k, &[-1.0], 1.0);
+        }
+        for k in (0..n - 1).step_by(2) {
+            qp.push_le(k, &[-1.0, 0.3], 0.0);
+        }
+        if case.is_multiple_of(3) {
+            qp.push_eq(0, &[1.0, 1.0], 0.25);
+        }
+        (h0, f)
+    }
+
     #[test]
     fn random_box_and_coupled_problems_meet_the_kkt_conditions() {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let mut qp = DenseQp::default();
         for case in 0..200 {
-            let n = 2 + case % 19;
-            // H = M Mᵀ + n I/10, f random: the unconstrained optimum is far
-            // outside the box, so many bounds are active.
-            let m: Vec<f64> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let mut h0 = vec![0.0; n * n];
-            for i in 0..n {
-                for k in 0..n {
-                    h0[i * n + k] = (0..n).map(|p| m[i * n + p] * m[k * n + p]).sum::<f64>();
-                }
-                h0[i * n + i] += 0.1 * n as f64;
-            }
-            let f: Vec<f64> = (0..n).map(|_| rng.random_range(-20.0..20.0)).collect();
-            qp.reset(n);
-            for k in 0..n {
-                qp.push_le(k, &[1.0], 1.0);
-                qp.push_le(k, &[-1.0], 1.0);
-            }
-            // Pairwise cones on consecutive variables, and one equality.
-            for k in (0..n - 1).step_by(2) {
-                qp.push_le(k, &[-1.0, 0.3], 0.0);
-            }
-            if case % 3 == 0 {
-                qp.push_eq(0, &[1.0, 1.0], 0.25);
-            }
+            let (h0, f) = random_problem(&mut qp, &mut rng, case);
             let mut h = h0.clone();
             qp.solve(&mut h, &f, 500).unwrap();
             check_kkt(&qp, &h0, &f);
         }
+    }
+
+    #[test]
+    fn a_guessed_active_set_is_accepted_only_at_the_optimum() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut qp = DenseQp::default();
+        let (mut accepted, mut rejected, mut from_empty) = (0, 0, 0);
+        for case in 0..300 {
+            let (h0, f) = random_problem(&mut qp, &mut rng, case);
+            let mut h = h0.clone();
+            qp.solve(&mut h, &f, 500).unwrap();
+            let x0 = qp.x().to_vec();
+            let lam0: Vec<f64> = (0..qp.rows_len()).map(|i| qp.multiplier(i)).collect();
+            let act = qp.active().to_vec();
+            let inequalities = act.iter().filter(|&&i| !qp.rows[i].eq).count();
+
+            // The optimum's own active set: the same point and multipliers.
+            assert!(
+                qp.try_active_set(&h0, &f, &act),
+                "case {case}: its own active set refused"
+            );
+            check_kkt(&qp, &h0, &f);
+            for (a, b) in qp.x().iter().zip(&x0) {
+                assert!((a - b).abs() < 1e-9, "case {case}: {:?} vs {x0:?}", qp.x());
+            }
+            for (i, l0) in lam0.iter().enumerate() {
+                assert!(
+                    (qp.multiplier(i) - l0).abs() < 1e-7 * l0.abs().max(1.0),
+                    "case {case} row {i}"
+                );
+            }
+            // From no rows held: where the rounds reach an answer it is the
+            // optimum.
+            if qp.try_active_set(&h0, &f, &[]) {
+                from_empty += 1;
+                for (a, b) in qp.x().iter().zip(&x0) {
+                    assert!(
+                        (a - b).abs() < 1e-9,
+                        "case {case}: from no rows, {:?} vs {x0:?}",
+                        qp.x()
+                    );
+                }
+                check_kkt(&qp, &h0, &f);
+            } else {
+                assert!(inequalities > 0, "case {case}: an unconstrained optimum refused");
+            }
+            // A perturbed problem: the old set is accepted only where it is
+            // still optimal, and then gives the cold solve's point.
+            let f2: Vec<f64> = f.iter().map(|v| v + rng.random_range(-2.0..2.0)).collect();
+            let ok = qp.try_active_set(&h0, &f2, &act);
+            let xa = qp.x().to_vec();
+            let mut h = h0.clone();
+            qp.solve(&mut h, &f2, 500).unwrap();
+            let same_set = {
+                let mut a = act.clone();
+                let mut b = qp.active().to_vec();
+                a.sort_unstable();
+                b.sort_unstable();
+                a == b
+            };
+            if ok {
+                accepted += 1;
+                for (a, b) in xa.iter().zip(qp.x()) {
+                    assert!((a - b).abs() < 1e-9, "case {case}: accepted a wrong point");
+                }
+            } else {
+                rejected += 1;
+                assert!(!same_set, "case {case}: refused the optimal set");
+            }
+        }
+        // Both outcomes happen: a close guess is mended in a few rounds, a
+        // far one (no rows, when tens bind) runs out of them.
+        assert!(
+            accepted > 200 && from_empty < 250,
+            "perturbed: accepted {accepted}, refused {rejected}; from no rows: {from_empty} of 300"
+        );
     }
 
     #[test]
