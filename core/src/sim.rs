@@ -238,7 +238,15 @@ pub struct Simulator {
     pusher: Point2<f64>,
     time: f64,
     noise_rng: ChaCha8Rng,
+    /// The last closest-point query of a substep and its answer, so the
+    /// next substep, which starts from the same point, does not project
+    /// again (the polygon is fixed; the key is the query's exact bits).
+    last_projection: Option<([u64; 2], Projection)>,
 }
+
+/// A closest-point query's answer: the boundary point (in {B}), the unit
+/// normal from the disk into the object, the signed distance.
+type Projection = (Point2<f64>, Vector2<f64>, f64);
 
 impl Simulator {
     /// A simulator for `object` with the object at the origin and the pusher
@@ -269,6 +277,7 @@ impl Simulator {
             pusher: Point2::new(1e3, 1e3),
             time: 0.0,
             noise_rng,
+            last_projection: None,
         })
     }
 
@@ -476,7 +485,7 @@ impl Simulator {
 
     /// Closest boundary point to `q` (in {B}) and the unit normal pointing
     /// from the disk into the object there.
-    fn closest_with_normal(&self, q: Point2<f64>) -> (Point2<f64>, Vector2<f64>, f64) {
+    fn closest_with_normal(&self, q: Point2<f64>) -> Projection {
         let (bp, inside) = self.polygon.project_and_contains(q);
         let sd = if inside { -bp.distance } else { bp.distance };
         let n = if inside || bp.distance < 1e-12 {
@@ -501,7 +510,18 @@ impl Simulator {
         let q = self.pose.to_body(self.pusher);
         let u = self.pose.vec_to_body(d);
         let mut remaining = 1.0;
-        if self.gap_body(q) > CONTACT_TOLERANCE {
+        // One projection of `q` gives the gap (`gap_body`) and, when the
+        // disk touches already, the cone there (`cone_at`); the previous
+        // substep's last projection was usually of this very point.
+        let key = [q.x.to_bits(), q.y.to_bits()];
+        let (p, n, sd) = match self.last_projection.take() {
+            Some((k, projection)) if k == key => projection,
+            _ => self.closest_with_normal(q),
+        };
+        let mut start_cone = None;
+        if sd - self.radius <= CONTACT_TOLERANCE {
+            start_cone = Some(MotionCone::new(p - self.com, n, self.mu_c, self.ls));
+        } else {
             if self.gap_body(q + u) > CONTACT_TOLERANCE {
                 self.pusher += d;
                 return ContactMode::Separate;
@@ -520,7 +540,10 @@ impl Simulator {
             self.pusher += d * hi;
             remaining = 1.0 - hi;
         }
-        let mc = self.cone_at(self.pose.to_body(self.pusher));
+        let mc = match start_cone {
+            Some(mc) => mc,
+            None => self.cone_at(self.pose.to_body(self.pusher)),
+        };
         let response = mc.respond(u * remaining);
         self.pusher += d * remaining;
         if response.mode == ContactMode::Separate {
@@ -544,10 +567,13 @@ impl Simulator {
         // converges at once for a single contact).
         for pass in 0..8 {
             let q = self.pose.to_body(self.pusher);
-            let (_, n_body, sd) = self.closest_with_normal(q);
+            let projection = self.closest_with_normal(q);
+            let (_, n_body, sd) = projection;
             let overlap = self.radius - sd;
             let close = close_gap && pass == 0 && overlap < 0.0 && -overlap <= 10.0 * CONTACT_TOLERANCE;
             if overlap <= 1e-12 && !close {
+                // Nothing moves after this query: the next substep starts here.
+                self.last_projection = Some(([q.x.to_bits(), q.y.to_bits()], projection));
                 break;
             }
             let shift = self.pose.vec_to_world(n_body) * overlap;
