@@ -15,7 +15,8 @@
 //! 1. zenoh's own defaults;
 //! 2. switchpush's defaults: peer mode, the default endpoint (a controller
 //!    connects to, a cell listens on, `tcp/127.0.0.1:7447`), multicast
-//!    scouting off;
+//!    scouting off, and a transmission queue of [`TX_QUEUE_BATCHES`]
+//!    batches for data (zenoh's default is 2);
 //! 3. the configuration file: every key it sets wins over 1 and 2 (if it
 //!    sets `connect/endpoints` or `listen/endpoints`, switchpush's default
 //!    endpoints are dropped, both of them);
@@ -31,6 +32,20 @@ pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 
 /// The default endpoint with TLS ([`TlsFiles`] given, no endpoint given).
 pub const DEFAULT_TLS_ENDPOINT: &str = "tls/127.0.0.1:7447";
+
+/// Batches in a link's transmission queue for data publications
+/// (`transport/link/tx/queue/size/data`; zenoh allows 1 to 16, default 2).
+///
+/// Every publication of the cell protocol is express, and an express
+/// message takes a batch to itself. A cell's tick can publish three at
+/// once (mocap, pusher state, heartbeat), and after the machine stalls
+/// its physics loop catches up with a burst; with zenoh's 2 batches the
+/// third message waits for the transmission task, and on a loaded machine
+/// a dropping publication (`put`'s default) is lost after 1 ms, a blocking
+/// one (the controller's PUSH_STEPs) holds its thread. Sixteen batches
+/// absorb such bursts; batches are allocated lazily, so an idle link costs
+/// nothing more.
+pub const TX_QUEUE_BATCHES: u32 = 16;
 
 /// Mutual TLS from PEM files: the CA that signs every party's certificate,
 /// this party's certificate and its private key. With them every link is
@@ -178,6 +193,9 @@ impl ZenohOptions {
         if !sets(&file, "scouting/multicast/enabled") || self.multicast_scouting {
             set("scouting/multicast/enabled", self.multicast_scouting.to_string())?;
         }
+        if !sets(&file, "transport/link/tx/queue/size/data") {
+            set("transport/link/tx/queue/size/data", TX_QUEUE_BATCHES.to_string())?;
+        }
         let file_endpoints = sets(&file, "connect/endpoints") || sets(&file, "listen/endpoints");
         if !(self.default_endpoints && file_endpoints) {
             set("connect/endpoints", json(&connect))?;
@@ -231,6 +249,9 @@ mod tests {
         let ctl = ZenohOptions::controller().to_config().unwrap();
         assert_eq!(ctl.get_json("listen/endpoints").unwrap(), "[]");
         assert_eq!(ctl.get_json("mode").unwrap(), r#""peer""#);
+        for c in [&c, &ctl] {
+            assert_eq!(c.get_json("transport/link/tx/queue/size/data").unwrap(), "16");
+        }
     }
 
     #[test]
@@ -244,7 +265,7 @@ mod tests {
               mode: "client",
               connect: { endpoints: ["tcp/127.0.0.1:7999"] },
               scouting: { multicast: { enabled: true } },
-              transport: { unicast: { open_timeout: 1234 } },
+              transport: { unicast: { open_timeout: 1234 }, link: { tx: { queue: { size: { data: 3 } } } } },
             }"#,
         )
         .unwrap();
@@ -255,6 +276,7 @@ mod tests {
         assert_eq!(c.get_json("connect/endpoints").unwrap(), r#"["tcp/127.0.0.1:7999"]"#);
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "true");
         assert_eq!(c.get_json("transport/unicast/open_timeout").unwrap(), "1234");
+        assert_eq!(c.get_json("transport/link/tx/queue/size/data").unwrap(), "3");
         // Explicit endpoints win over the file.
         o.connect = vec!["tcp/127.0.0.1:7000".into()];
         o.default_endpoints = false;
@@ -268,6 +290,7 @@ mod tests {
         assert_eq!(c.get_json("listen/endpoints").unwrap(), r#"["tcp/127.0.0.1:7447"]"#);
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
         assert_eq!(c.get_json("mode").unwrap(), r#""peer""#);
+        assert_eq!(c.get_json("transport/link/tx/queue/size/data").unwrap(), "16");
         // Errors name the file.
         std::fs::write(&file, "{ nonsense_key: 1 }").unwrap();
         let e = o.to_config().unwrap_err().to_string();
