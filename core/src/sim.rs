@@ -248,6 +248,12 @@ pub struct Simulator {
 /// normal from the disk into the object, the signed distance.
 type Projection = (Point2<f64>, Vector2<f64>, f64);
 
+/// The exact bits of a closest-point query: the key of
+/// `Simulator::last_projection` (the same point gives the same answer).
+fn query_bits(q: Point2<f64>) -> [u64; 2] {
+    [q.x.to_bits(), q.y.to_bits()]
+}
+
 impl Simulator {
     /// A simulator for `object` with the object at the origin and the pusher
     /// far away. Per-episode parameters are drawn from `seed`.
@@ -513,9 +519,8 @@ impl Simulator {
         // One projection of `q` gives the gap (`gap_body`) and, when the
         // disk touches already, the cone there (`cone_at`); the previous
         // substep's last projection was usually of this very point.
-        let key = [q.x.to_bits(), q.y.to_bits()];
         let (p, n, sd) = match self.last_projection.take() {
-            Some((k, projection)) if k == key => projection,
+            Some((k, projection)) if k == query_bits(q) => projection,
             _ => self.closest_with_normal(q),
         };
         let mut start_cone = None;
@@ -573,7 +578,7 @@ impl Simulator {
             let close = close_gap && pass == 0 && overlap < 0.0 && -overlap <= 10.0 * CONTACT_TOLERANCE;
             if overlap <= 1e-12 && !close {
                 // Nothing moves after this query: the next substep starts here.
-                self.last_projection = Some(([q.x.to_bits(), q.y.to_bits()], projection));
+                self.last_projection = Some((query_bits(q), projection));
                 break;
             }
             let shift = self.pose.vec_to_world(n_body) * overlap;
