@@ -461,10 +461,42 @@ fn the_ddpg_her_baseline_trains_and_its_model_runs_in_eval_and_episode() {
         &switchpush(&["eval", "--object", "T", "--method", "ddpg-her", "--episodes", "2"]),
         "--method ddpg-her: needs --model",
     );
-    assert_one_line_error(
-        &switchpush(&["train", "--object", "T", "--method", "ddpg-her", "--resume", "--out", m]),
-        "--resume",
-    );
+    // --resume continues from the checkpoint beside the model and ends as
+    // an uninterrupted run would: the same weights.
+    let c = config.to_str().unwrap();
+    let train = |out: &str, epochs: &str, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--object",
+            "T",
+            "--method",
+            "ddpg-her",
+            "--epochs",
+            epochs,
+            "--eval-episodes",
+            "0",
+            "--config",
+            c,
+            "--out",
+            out,
+            "--json",
+        ];
+        args.extend(extra);
+        switchpush(&args)
+    };
+    let v = stdout_json(&train(m, "3", &["--resume"]));
+    assert_eq!(v["epochs"], 3, "{v}");
+    let whole = dir.path().join("whole.json");
+    stdout_json(&train(whole.to_str().unwrap(), "3", &[]));
+    let weights = |p: &std::path::Path| {
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+        v["weights"].as_str().unwrap().to_string()
+    };
+    assert_eq!(weights(&model), weights(&whole));
+    // Another seed, and no checkpoint to resume from.
+    assert_one_line_error(&train(m, "4", &["--resume", "--seed", "9"]), "--seed");
+    let none = dir.path().join("none.json");
+    assert_one_line_error(&train(none.to_str().unwrap(), "4", &["--resume"]), "--resume");
 }
 
 /// Issue 13: `repro` writes its runs, curves and report, and a rerun in

@@ -223,3 +223,49 @@ fn a_task_configuration_names_its_bad_fields_and_takes_the_worker_keys() {
         assert!(e.starts_with(field), "{bad}: {e}");
     }
 }
+
+#[test]
+fn a_resumed_run_ends_as_the_uninterrupted_one_and_a_bad_checkpoint_says_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.ckpt");
+    let mut a = trainer(2, 11);
+    a.train_epoch(false).unwrap();
+    a.train_epoch(false).unwrap();
+    a.save_checkpoint(&path).unwrap();
+    let mut b = DdpgTrainer::resume(&path, Object::builtin("T").unwrap(), None).unwrap();
+    assert_eq!((b.epoch(), b.metrics()), (a.epoch(), a.metrics()));
+    for _ in 0..2 {
+        let (ma, mb) = (a.train_epoch(false).unwrap(), b.train_epoch(false).unwrap());
+        // Everything but the wall times is the same.
+        assert_eq!(
+            (ma.critic_loss, ma.actor_loss, ma.successes, ma.env_steps, ma.replay),
+            (mb.critic_loss, mb.actor_loss, mb.successes, mb.env_steps, mb.replay)
+        );
+    }
+    let obs = [0.2f32; env::OBS];
+    assert_eq!(a.policy().action(&obs), b.policy().action(&obs));
+    // Another object.
+    let e = DdpgTrainer::resume(&path, Object::builtin("L").unwrap(), None)
+        .err()
+        .unwrap();
+    assert!(matches!(e, LearnError::Mismatch { field: "object", .. }), "{e}");
+    // A byte changed anywhere after the header.
+    let mut bytes = std::fs::read(&path).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 1;
+    let bad = dir.path().join("bad.ckpt");
+    std::fs::write(&bad, &bytes).unwrap();
+    let e = DdpgTrainer::resume(&bad, Object::builtin("T").unwrap(), None)
+        .err()
+        .unwrap();
+    assert!(matches!(e, LearnError::Corrupt { .. }), "{e}");
+    // Not a checkpoint at all.
+    std::fs::write(&bad, b"{}").unwrap();
+    let e = DdpgTrainer::resume(&bad, Object::builtin("T").unwrap(), None)
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string().contains("header") || e.to_string().contains("switchpush-ddpg-her-checkpoint"),
+        "{e}"
+    );
+}

@@ -139,7 +139,7 @@ struct Outcome {
 /// DDPG-HER policy.
 enum Controller {
     Select(Box<dyn switchpush_core::executor::Selector>),
-    Ddpg(switchpush_core::learn::ddpg::DdpgPolicy),
+    Ddpg(Box<switchpush_core::learn::ddpg::DdpgPolicy>),
 }
 
 impl Controller {
@@ -195,7 +195,7 @@ pub fn run(a: LiveEvalArgs) -> Result<()> {
     check_ddpg_method(&a.exec, ddpg.is_some())?;
     let make_selector = |i: u64| -> Result<Controller> {
         Ok(match &ddpg {
-            Some(p) => Controller::Ddpg(p.clone()),
+            Some(p) => Controller::Ddpg(Box::new(p.clone())),
             None => Controller::Select(model_or_selector(
                 a.model.as_deref(),
                 a.selector.as_deref(),

@@ -6,8 +6,10 @@
 //! `--hidden` the actor's and critic's widths, `--lr` both learning
 //! rates. Without `--epochs` a run trains to the targets (a greedy test
 //! ≥ 0.75, then held-out evaluations ≥ 0.9) within `--max-epochs`, and keeps
-//! the best actor when the cap stops it. There are no checkpoints
-//! (`--resume` is refused): a run is minutes, not hours.
+//! the best actor when the cap stops it. A checkpoint goes to
+//! `<--out>.ckpt` every `CHECKPOINT_EVERY` (25) epochs and when the run
+//! ends; `--resume` continues from it (to a higher `--max-epochs` or
+//! `--epochs` too) and ends where an uninterrupted run would.
 
 use super::train::TrainArgs;
 use crate::args;
@@ -15,7 +17,7 @@ use anyhow::{Context, Result, bail};
 use serde_json::json;
 use std::io::Write;
 use switchpush_core::learn::LoopPlan;
-use switchpush_core::learn::ddpg::{DdpgConfig, DdpgEpochMetrics, DdpgTrainer, train_ddpg};
+use switchpush_core::learn::ddpg::{CHECKPOINT_EVERY, DdpgConfig, DdpgEpochMetrics, DdpgTrainer, train_ddpg};
 
 /// The DDPG-HER configuration the flags describe.
 pub fn ddpg_config(a: &TrainArgs) -> Result<DdpgConfig> {
@@ -69,9 +71,6 @@ fn message(m: &DdpgEpochMetrics) -> String {
 }
 
 pub fn run(a: &TrainArgs) -> Result<()> {
-    if a.resume {
-        bail!("--resume: DDPG-HER runs keep no checkpoint; run again without --resume");
-    }
     if a.epochs == Some(0) {
         bail!("--epochs: must be at least 1");
     }
@@ -84,7 +83,23 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     let config = ddpg_config(a)?;
     let mut targets = DdpgTrainer::default_targets();
     targets.max_epochs = a.max_epochs;
-    let mut trainer = DdpgTrainer::new(object, exec, config, targets, a.seed)?;
+    let ckpt = super::train::checkpoint_path(&a.out);
+    let mut trainer = if a.resume {
+        let t = DdpgTrainer::resume(&ckpt, object, Some(targets))
+            .with_context(|| format!("--resume {}", ckpt.display()))?;
+        if t.seed() != a.seed {
+            bail!("--seed: the checkpoint's run has seed {}, not {}", t.seed(), a.seed);
+        }
+        if t.executor().config() != &exec {
+            bail!("--cone/--planar/--mu-c/--pusher-speed/--randomize: differ from the checkpoint's run");
+        }
+        if t.config() != &config {
+            bail!("--preset/--lr/--hidden/--config: differ from the checkpoint's run");
+        }
+        t
+    } else {
+        DdpgTrainer::new(object, exec, config, targets, a.seed)?
+    };
     let plan = LoopPlan {
         epochs: a.epochs,
         max_epochs: Some(a.max_epochs),
@@ -93,13 +108,25 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     };
     let cap = a.epochs.unwrap_or(a.max_epochs);
     let mut log = match &a.log {
-        Some(path) => Some(std::fs::File::create(path).with_context(|| format!("--log {}", path.display()))?),
+        Some(path) => Some(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(a.resume)
+                .write(true)
+                .truncate(!a.resume)
+                .open(path)
+                .with_context(|| format!("--log {}", path.display()))?,
+        ),
         None => None,
     };
     let pb = super::train::bar(cap as u64);
-    let out = train_ddpg(&mut trainer, &plan, &mut |_, m: &DdpgEpochMetrics| -> Result<()> {
+    let out = train_ddpg(&mut trainer, &plan, &mut |t, m: &DdpgEpochMetrics| -> Result<()> {
         if let Some(f) = log.as_mut() {
             writeln!(f, "{}", serde_json::to_string(m)?).context("--log: writing")?;
+        }
+        if m.epoch.is_multiple_of(CHECKPOINT_EVERY) {
+            t.save_checkpoint(&ckpt)
+                .with_context(|| format!("writing the checkpoint {}", ckpt.display()))?;
         }
         pb.set_message(message(m));
         pb.set_position(m.epoch as u64);
@@ -110,6 +137,9 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         bail!("training was cancelled");
     };
     out.model.save(&a.out)?;
+    trainer
+        .save_checkpoint(&ckpt)
+        .with_context(|| format!("writing the checkpoint {}", ckpt.display()))?;
     let p = trainer.progress();
     if a.json {
         println!(

@@ -7,9 +7,9 @@
 //! 1e-3, γ = 0.98, polyak 0.95, batch 256, `future` relabelling with
 //! k = 4, Gaussian action noise 0.2 plus 30 % uniform random actions,
 //! target values clipped to `[−1/(1−γ), 0]`. Where the defaults depart
-//! from it (the network's size, the action penalty, the rollouts per
-//! cycle), the field says so and why; [`DdpgConfig::paper`] keeps
-//! baselines' own.
+//! from it (the network's size, the learning rates and τ, n-step
+//! returns, the action penalty, the rollouts per cycle), the field says
+//! so and why; [`DdpgConfig::paper`] keeps baselines' own.
 
 use super::super::{LearnError, bad};
 use serde::{Deserialize, Serialize};
@@ -37,14 +37,19 @@ pub struct DdpgConfig {
     /// 128-128, and within the same wall time the smaller network learned
     /// no worse (BENCHMARKS.md, "DDPG-HER"). 1 to 4 layers of 1 to 512.
     pub hidden: Vec<usize>,
-    /// Adam learning rates of the actor and the critic (default 1e-3
-    /// each, as baselines), in (0, 1].
+    /// Adam learning rates of the actor and the critic, in (0, 1]
+    /// (default 3e-4 each; baselines: 1e-3). At 1e-3 with τ = 0.05 a run
+    /// on L learned faster at first and then collapsed, its greedy test
+    /// success falling from 0.14 to 0.03 between epochs 1 050 and 1 500;
+    /// at 3e-4 with τ = 0.01 it rose for 1 200 epochs and then held
+    /// (BENCHMARKS.md, "DDPG-HER").
     pub actor_lr: f64,
     pub critic_lr: f64,
     /// Discount γ in (0, 1) (default 0.98, as baselines).
     pub gamma: f64,
     /// Soft target update `w⁻ ← τ w + (1 − τ) w⁻` after every cycle, τ in
-    /// (0, 1] (default 0.05: baselines' polyak 0.95).
+    /// (0, 1] (default 0.01, with the learning rates above; baselines:
+    /// 0.05, polyak 0.95).
     pub tau: f64,
     /// Minibatch size, 1 to 4096 (default 256).
     pub batch_size: usize,
@@ -56,6 +61,16 @@ pub struct DdpgConfig {
     /// `k / (k + 1)` of sampled transitions get a `future` goal; 0 to 16
     /// (default 4).
     pub her_k: usize,
+    /// Rewards summed before the target bootstraps, 1 to 16 (default 3;
+    /// baselines: 1, one-step TD). See `her`'s module docs. On L, seed
+    /// 1, more steps learned faster at first and less in the end: the
+    /// greedy test success of epochs 451–600 was 0.017 with one step,
+    /// 0.092 with 3, 0.115 with 5 and 0.056 with 8, but by epochs
+    /// 1 051–1 200 it was 0.207 with 3, 0.088 with 5 and 0.122 with 8
+    /// (one step, before the contact entries of the observation: 0.145):
+    /// 5 and 8 had stalled, 3 was still rising (BENCHMARKS.md,
+    /// "DDPG-HER").
+    pub n_step: usize,
     /// Exploration noise (default Gaussian, σ = 0.2).
     pub noise: NoiseKind,
     /// Probability of a uniformly random action while training, in [0, 1]
@@ -99,13 +114,14 @@ impl Default for DdpgConfig {
     fn default() -> Self {
         DdpgConfig {
             hidden: vec![64, 64],
-            actor_lr: 1e-3,
-            critic_lr: 1e-3,
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
             gamma: 0.98,
-            tau: 0.05,
+            tau: 0.01,
             batch_size: 256,
             replay_capacity: 1_000_000,
             her_k: 4,
+            n_step: 3,
             noise: NoiseKind::Gaussian { sigma: 0.2 },
             random_eps: 0.3,
             action_l2: 0.0,
@@ -130,6 +146,10 @@ impl DdpgConfig {
     pub fn paper() -> DdpgConfig {
         DdpgConfig {
             hidden: vec![256, 256, 256],
+            actor_lr: 1e-3,
+            critic_lr: 1e-3,
+            tau: 0.05,
+            n_step: 1,
             action_l2: 1.0,
             rollouts_per_cycle: 24,
             cycles_per_epoch: 50,
@@ -184,6 +204,7 @@ impl DdpgConfig {
         count("batch_size", self.batch_size, 1, 4096)?;
         count("replay_capacity", self.replay_capacity, 1_000, 2_000_000)?;
         count("her_k", self.her_k, 0, 16)?;
+        count("n_step", self.n_step, 1, 16)?;
         match self.noise {
             NoiseKind::Gaussian { sigma } => {
                 if !(finite("noise.sigma", sigma)? >= 0.0 && sigma <= 2.0) {

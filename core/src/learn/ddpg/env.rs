@@ -12,7 +12,7 @@
 use super::super::{LearnError, error_in_goal_frame};
 use super::DdpgConfig;
 use crate::executor::{Episode, EpisodeEnd, Executor, SolveStats, TrajectoryPoint};
-use crate::geometry::{Pose, wrap_angle};
+use crate::geometry::{Polygon, Pose, wrap_angle};
 use crate::plant::{Approach, Plant, PlantError};
 use crate::sim::Workspace;
 use nalgebra::{Point2, Vector2};
@@ -24,12 +24,49 @@ use std::time::Instant;
 pub const DRAWING_BLOCK: usize = 20;
 
 /// Observation size: see [`observe`].
-pub const OBS: usize = 12;
+pub const OBS: usize = 17;
+/// The first version's observation (entries 0–11 of [`observe`]): model
+/// files of actors trained on it still load and act, reading only these.
+pub const OBS_POSE_ONLY: usize = 12;
 /// Action size: a pusher displacement in {B}.
 pub const ACTIONS: usize = 2;
 /// The pusher's position in {B} is divided by this (m): about the size
 /// of the paper's objects.
 pub const PUSHER_SCALE: f64 = 0.1;
+
+/// What the observation needs of the scene besides the poses: the table
+/// and the object's outline and the pusher's size, for the contact
+/// entries.
+#[derive(Debug, Clone, Copy)]
+pub struct Scene<'a> {
+    pub workspace: Workspace,
+    /// The object's outline in {B}.
+    pub polygon: &'a Polygon,
+    pub pusher_radius: f64,
+}
+
+impl<'a> Scene<'a> {
+    /// The scene of an executor's object on its simulator's table, with
+    /// `pusher_radius` (the plant's).
+    pub fn of(exec: &'a Executor, workspace: Workspace, pusher_radius: f64) -> Scene<'a> {
+        Scene {
+            workspace,
+            polygon: exec.object().polygon(),
+            pusher_radius,
+        }
+    }
+
+    /// The simulator's scene for training: its table, and its pusher
+    /// radius (the configured one, else the object's).
+    pub fn simulated(exec: &'a Executor) -> Scene<'a> {
+        let sim = exec.config().sim;
+        Scene::of(
+            exec,
+            sim.workspace,
+            sim.pusher_radius.unwrap_or(exec.object().pusher_radius()),
+        )
+    }
+}
 
 /// The actor's and critic's input for a measured pose, the pusher's
 /// centre and a goal (all in {W}), every entry in about [−1, 1]:
@@ -44,10 +81,20 @@ pub const PUSHER_SCALE: f64 = 0.1;
 ///   against the object);
 /// - 8–11: the object's position in the workspace (from its centre, over
 ///   `sx`, `sy`) and `sin θ`, `cos θ`: where the table's edges are, which
-///   an episode must not push the object over.
+///   an episode must not push the object over;
+/// - 12–16, the contact: the gap between the pusher's disk and the
+///   object over [`PUSHER_SCALE`] (0 touching, negative never in the
+///   simulator), the unit normal into the object at the outline's point
+///   closest to the pusher, in {B}, and that point in {B} over
+///   [`PUSHER_SCALE`]. Entries 6–7 say the same in principle, but a small
+///   network learns an outline's faces from them slowly: with only 0–11
+///   the greedy actor of 2 400 epochs on L still spent most of its failed
+///   episodes in a two-step cycle beside the object, never touching it
+///   (BENCHMARKS.md, "DDPG-HER").
 ///
 /// Only 0–5 depend on the goal, which HER relabels.
-pub fn observe(pose: &Pose, pusher: Point2<f64>, goal: &Pose, ws: &Workspace) -> [f32; OBS] {
+pub fn observe(pose: &Pose, pusher: Point2<f64>, goal: &Pose, scene: &Scene) -> [f32; OBS] {
+    let ws = &scene.workspace;
     let sx = ((ws.max[0] - ws.min[0]) / 2.0).max(1e-3);
     let sy = ((ws.max[1] - ws.min[1]) / 2.0).max(1e-3);
     let (cx, cy) = ((ws.max[0] + ws.min[0]) / 2.0, (ws.max[1] + ws.min[1]) / 2.0);
@@ -56,6 +103,13 @@ pub fn observe(pose: &Pose, pusher: Point2<f64>, goal: &Pose, ws: &Workspace) ->
     let q = pose.to_body(pusher);
     let (s, c) = e[2].sin_cos();
     let (st, ct) = pose.theta.sin_cos();
+    let (closest, inside) = scene.polygon.project_and_contains(q);
+    let gap = if inside { -closest.distance } else { closest.distance } - scene.pusher_radius;
+    let normal = if inside || closest.distance < 1e-12 {
+        scene.polygon.inward_normal(closest.edge)
+    } else {
+        (closest.point - q) / closest.distance
+    };
     [
         e[0] / sx,
         e[1] / sy,
@@ -69,8 +123,19 @@ pub fn observe(pose: &Pose, pusher: Point2<f64>, goal: &Pose, ws: &Workspace) ->
         (pose.y - cy) / sy,
         st,
         ct,
+        gap / PUSHER_SCALE,
+        normal.x,
+        normal.y,
+        closest.point.x / PUSHER_SCALE,
+        closest.point.y / PUSHER_SCALE,
     ]
-    .map(|v| v.clamp(-10.0, 10.0) as f32)
+    .map(|v| {
+        if v.is_finite() {
+            v.clamp(-10.0, 10.0) as f32
+        } else {
+            0.0
+        }
+    })
 }
 
 /// The pusher displacement in {W} an action asks for: `action` (each
@@ -200,6 +265,7 @@ pub fn run_episode_observed<P: Plant>(
 ) -> Result<(Episode, P), LearnError> {
     let wall = Instant::now();
     let ws = plant.workspace();
+    let scene = Scene::of(exec, ws, plant.pusher_radius());
     let speed = exec.config().pusher_speed;
     let mut abort_reason = None;
     let note = |e: PlantError, during: &str| -> Result<String, LearnError> {
@@ -274,7 +340,7 @@ pub fn run_episode_observed<P: Plant>(
             end = Some(EpisodeEnd::DecisionLimit);
             break;
         }
-        let obs = observe(&measured, plant.pusher(), &goal, &ws);
+        let obs = observe(&measured, plant.pusher(), &goal, &scene);
         let a = actor.act(&obs);
         observe_step(HerStep {
             pose: measured,
@@ -359,10 +425,15 @@ mod tests {
 
     #[test]
     fn the_observation_sees_the_goal_from_the_object() {
-        let ws = Workspace::default();
+        let exec = Executor::new(
+            crate::object::Object::builtin("T").unwrap(),
+            crate::executor::ExecConfig::default(),
+        )
+        .unwrap();
+        let scene = Scene::of(&exec, Workspace::default(), 0.01);
         let pose = Pose::new(0.1, 0.0, std::f64::consts::FRAC_PI_2);
         let goal = Pose::default();
-        let o = observe(&pose, Point2::new(0.1, 0.05), &goal, &ws);
+        let o = observe(&pose, Point2::new(0.1, 0.05), &goal, &scene);
         // Goal-frame error: (0.1, 0) over 0.25; Δθ = π/2.
         assert!((o[0] - 0.4).abs() < 1e-6 && o[1].abs() < 1e-6);
         assert!((o[2] - 1.0).abs() < 1e-6 && o[3].abs() < 1e-6);
@@ -370,5 +441,17 @@ mod tests {
         assert!(o[4].abs() < 1e-6 && (o[5] - 0.4).abs() < 1e-6, "{o:?}");
         // The pusher, 0.05 m along +y of {W}, is along +x of {B}.
         assert!((o[6] - 0.5).abs() < 1e-6 && o[7].abs() < 1e-6, "{o:?}");
+        // The T's stem's right side (x = 0.023 in {B}) is the closest: a
+        // gap of 0.027 m less the radius, the normal along −x of {B}.
+        assert!((o[12] - 0.17).abs() < 1e-6, "{o:?}");
+        assert!((o[13] + 1.0).abs() < 1e-6 && o[14].abs() < 1e-6, "{o:?}");
+        assert!((o[15] - 0.23).abs() < 1e-6 && o[16].abs() < 1e-6, "{o:?}");
+        // Touching the crossbar from below, 0.01 m under its bottom edge.
+        let q = pose.to_world(Point2::new(0.0, -0.088));
+        let o = observe(&pose, q, &goal, &scene);
+        assert!(
+            o[12].abs() < 1e-6 && o[13].abs() < 1e-6 && (o[14] - 1.0).abs() < 1e-6,
+            "{o:?}"
+        );
     }
 }

@@ -4,11 +4,18 @@
 //! `1 / (k + 1)`; otherwise its goal becomes a pose the object reached
 //! later in the same episode (uniform over steps `t + 1 … T`), and its
 //! reward is recomputed for that goal.
+//!
+//! With `n`-step returns (`DdpgConfig::n_step`, 1 by default) a sampled
+//! transition carries the discounted sum of the `m = min(n, T − t)`
+//! rewards after `s_t` for its (relabelled) goal, `s_{t+m}` to bootstrap
+//! from, and `γ^m`: the target is `Σ γ^i r_{t+i} + γ^m Q⁻(s_{t+m}, π⁻)`.
+//! The sum follows the exploring policy for `m − 1` steps, a bias the
+//! value pays for propagating a goal's reward `n` steps per update
+//! instead of one (the usual trade in multi-step HER).
 
-use super::env::{ACTIONS, OBS, observe, reward};
+use super::env::{ACTIONS, OBS, Scene, observe, reward};
 use crate::executor::Executor;
 use crate::geometry::Pose;
-use crate::sim::Workspace;
 use nalgebra::Point2;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
@@ -45,8 +52,12 @@ impl HerEpisode {
 pub struct Batch {
     pub obs: Vec<f32>,
     pub actions: Vec<f32>,
+    /// The discounted sum of the rewards up to the bootstrap state.
     pub rewards: Vec<f32>,
+    /// The state the target bootstraps from, `m` steps on.
     pub next_obs: Vec<f32>,
+    /// `γ^m` for that state.
+    pub discounts: Vec<f32>,
     /// The transition left the workspace: no bootstrap, and a value of
     /// `−1 / (1 − γ)` (failing for ever), so that leaving the table is
     /// never a way out of the −1s.
@@ -112,14 +123,116 @@ impl HerBuffer {
             .collect();
     }
 
+    /// The capacity in transitions.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// The episodes as little-endian bytes, for a checkpoint: per episode
+    /// its length `T` (u32), whether it left the table (u8), the goal
+    /// (3 f64), `T + 1` poses (3 f64), `T + 1` pusher centres (2 f64) and
+    /// `T` actions (2 f32), oldest first. Exact: a resumed run samples
+    /// what the uninterrupted one would.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(self.transitions * 48 + self.episodes.len() * 69);
+        let f64s = |out: &mut Vec<u8>, v: &[f64]| v.iter().for_each(|x| out.extend(x.to_le_bytes()));
+        for e in &self.episodes {
+            out.extend((e.len() as u32).to_le_bytes());
+            out.push(e.out_of_workspace as u8);
+            f64s(&mut out, &e.goal.as_array());
+            for p in &e.poses {
+                f64s(&mut out, &p.as_array());
+            }
+            for q in &e.pushers {
+                f64s(&mut out, &[q.x, q.y]);
+            }
+            for a in &e.actions {
+                a.iter().for_each(|x| out.extend(x.to_le_bytes()));
+            }
+        }
+        out
+    }
+
+    /// The buffer [`to_bytes`](Self::to_bytes) wrote, with `capacity`;
+    /// a truncated or malformed record is an error saying where.
+    pub fn from_bytes(capacity: usize, bytes: &[u8]) -> Result<HerBuffer, String> {
+        struct Reader<'a>(&'a [u8], usize);
+        impl Reader<'_> {
+            fn take<const N: usize>(&mut self) -> Result<[u8; N], String> {
+                let end = self.1 + N;
+                let chunk = self
+                    .0
+                    .get(self.1..end)
+                    .ok_or_else(|| format!("truncated at byte {} of {}", self.1, self.0.len()))?;
+                self.1 = end;
+                Ok(chunk.try_into().unwrap_or([0; N]))
+            }
+            fn f64(&mut self) -> Result<f64, String> {
+                let v = f64::from_le_bytes(self.take()?);
+                if v.is_finite() {
+                    Ok(v)
+                } else {
+                    Err(format!("a non-finite number before byte {}", self.1))
+                }
+            }
+            fn pose(&mut self) -> Result<Pose, String> {
+                Ok(Pose::new(self.f64()?, self.f64()?, self.f64()?))
+            }
+        }
+        let mut r = Reader(bytes, 0);
+        let mut buf = HerBuffer::new(capacity);
+        while r.1 < bytes.len() {
+            let n = u32::from_le_bytes(r.take()?) as usize;
+            // Each step holds at least 48 bytes: a length past the end is
+            // corrupt, not a reason to allocate.
+            if n == 0 || n > (bytes.len() - r.1) / 48 {
+                return Err(format!("an episode of {n} steps at byte {}", r.1 - 4));
+            }
+            let out_of_workspace = match r.take::<1>()?[0] {
+                0 => false,
+                1 => true,
+                b => return Err(format!("an episode's end flag is {b}")),
+            };
+            let goal = r.pose()?;
+            let poses = (0..=n).map(|_| r.pose()).collect::<Result<Vec<_>, _>>()?;
+            let pushers = (0..=n)
+                .map(|_| Ok(Point2::new(r.f64()?, r.f64()?)))
+                .collect::<Result<Vec<_>, String>>()?;
+            let actions = (0..n)
+                .map(|_| Ok([f32::from_le_bytes(r.take()?), f32::from_le_bytes(r.take()?)]))
+                .collect::<Result<Vec<_>, String>>()?;
+            buf.push(HerEpisode {
+                goal,
+                poses,
+                pushers,
+                actions,
+                out_of_workspace,
+            });
+        }
+        Ok(buf)
+    }
+
     /// `n` transitions drawn uniformly, goals relabelled by the `future`
-    /// strategy with `k` relabelled goals per real one.
-    pub fn sample(&self, n: usize, k: usize, exec: &Executor, ws: &Workspace, rng: &mut ChaCha8Rng) -> Batch {
+    /// strategy with `k` relabelled goals per real one, each with the
+    /// return of up to `steps` rewards discounted by `gamma` (see the
+    /// module docs; `steps` = 1 is one-step TD).
+    #[allow(clippy::too_many_arguments)]
+    pub fn sample(
+        &self,
+        n: usize,
+        k: usize,
+        steps: usize,
+        gamma: f64,
+        exec: &Executor,
+        scene: &Scene,
+        rng: &mut ChaCha8Rng,
+    ) -> Batch {
         let mut b = Batch {
             obs: Vec::with_capacity(n * OBS),
             actions: Vec::with_capacity(n * ACTIONS),
             rewards: Vec::with_capacity(n),
             next_obs: Vec::with_capacity(n * OBS),
+            discounts: Vec::with_capacity(n),
             terminal: Vec::with_capacity(n),
             relabelled: 0,
         };
@@ -138,11 +251,19 @@ impl HerBuffer {
             } else {
                 e.goal
             };
-            b.obs.extend(observe(&e.poses[t], e.pushers[t], &goal, ws));
+            let m = steps.clamp(1, e.len() - t);
+            let (mut ret, mut discount) = (0.0f64, 1.0f64);
+            for pose in &e.poses[t + 1..=t + m] {
+                ret += discount * reward(exec, pose, &goal) as f64;
+                discount *= gamma;
+            }
+            b.obs.extend(observe(&e.poses[t], e.pushers[t], &goal, scene));
             b.actions.extend(e.actions[t]);
-            b.rewards.push(reward(exec, &e.poses[t + 1], &goal));
-            b.next_obs.extend(observe(&e.poses[t + 1], e.pushers[t + 1], &goal, ws));
-            b.terminal.push(e.out_of_workspace && t + 1 == e.len());
+            b.rewards.push(ret as f32);
+            b.next_obs
+                .extend(observe(&e.poses[t + m], e.pushers[t + m], &goal, scene));
+            b.discounts.push(discount as f32);
+            b.terminal.push(e.out_of_workspace && t + m == e.len());
         }
         b
     }
@@ -168,11 +289,11 @@ mod tests {
     #[test]
     fn future_goals_come_from_later_in_the_same_episode() {
         let exec = Executor::new(Object::builtin("T").unwrap(), ExecConfig::default()).unwrap();
-        let ws = Workspace::default();
+        let scene = Scene::simulated(&exec);
         let mut buf = HerBuffer::new(1000);
         buf.push(episode(5, 0.0));
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let b = buf.sample(2000, 4, &exec, &ws, &mut rng);
+        let b = buf.sample(2000, 4, 1, 0.98, &exec, &scene, &mut rng);
         // About 4/5 relabelled.
         assert!((1450..1750).contains(&b.relabelled), "{}", b.relabelled);
         let mut zero_rewards = 0;
@@ -190,6 +311,59 @@ mod tests {
         }
         // P(goal = s_{t+1}) = 4/5 · E[1 / (T − t)] over t uniform in 0..5.
         assert!(zero_rewards > 500, "{zero_rewards}");
+    }
+
+    #[test]
+    fn n_step_returns_sum_the_discounted_rewards_up_to_the_episodes_end() {
+        let exec = Executor::new(Object::builtin("T").unwrap(), ExecConfig::default()).unwrap();
+        let scene = Scene::simulated(&exec);
+        let mut buf = HerBuffer::new(1000);
+        buf.push(episode(5, 0.0));
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        // k = 0: the real goal (1, 1), never reached, so every reward is −1.
+        let b = buf.sample(500, 0, 3, 0.5, &exec, &scene, &mut rng);
+        let mut seen = [false; 5];
+        for i in 0..500 {
+            let t = b.actions[i * 2] as usize;
+            seen[t] = true;
+            let m = 3.min(5 - t);
+            let want: f32 = (0..m).map(|j| -(0.5f32.powi(j as i32))).sum();
+            assert!(
+                (b.rewards[i] - want).abs() < 1e-6,
+                "t {t}: {} against {want}",
+                b.rewards[i]
+            );
+            assert!((b.discounts[i] - 0.5f32.powi(m as i32)).abs() < 1e-6, "t {t}");
+            // The bootstrap state is s_{t+m}: x = 0.1 (t + m), 1 m short of the goal.
+            let x = 0.1 * (t + m) as f32;
+            assert!((b.next_obs[i * OBS] - (x - 1.0) / 0.25).abs() < 1e-5, "t {t}");
+            // The episode left the table on its last step: every return that
+            // reaches it is terminal, from t = 2 on with 3 steps.
+            assert_eq!(b.terminal[i], t + m == 5, "t {t}");
+        }
+        assert_eq!(seen, [true; 5]);
+    }
+
+    #[test]
+    fn a_buffer_survives_its_bytes_and_refuses_truncated_ones() {
+        let mut buf = HerBuffer::new(100);
+        for i in 0..3 {
+            buf.push(episode(4 + i, i as f64));
+        }
+        let bytes = buf.to_bytes();
+        let back = HerBuffer::from_bytes(100, &bytes).unwrap();
+        assert_eq!((back.len(), back.episodes()), (buf.len(), buf.episodes()));
+        assert_eq!(back.episodes, buf.episodes);
+        // Sampling from the copy draws the same batch.
+        let exec = Executor::new(Object::builtin("T").unwrap(), ExecConfig::default()).unwrap();
+        let scene = Scene::simulated(&exec);
+        let draw = |b: &HerBuffer| b.sample(64, 4, 3, 0.98, &exec, &scene, &mut ChaCha8Rng::seed_from_u64(9));
+        assert_eq!(draw(&back), draw(&buf));
+        let e = HerBuffer::from_bytes(100, &bytes[..bytes.len() - 3]).unwrap_err();
+        assert!(e.contains("truncated") || e.contains("steps"), "{e}");
+        let mut huge = bytes.clone();
+        huge[..4].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(HerBuffer::from_bytes(100, &huge).unwrap_err().contains("steps"));
     }
 
     #[test]

@@ -11,10 +11,13 @@
 //!   methods move the pusher at most as far per control step), clipped so
 //!   the pusher's centre stays in the workspace ([`env::displacement`]).
 //!   Acting in {B} makes the policy the same wherever the object lies.
-//! - **Observation** ([`env::observe`], 12 numbers): the pose error in the
+//! - **Observation** ([`env::observe`], 17 numbers): the pose error in the
 //!   goal frame (the DQN's state, the angle as sine and cosine), the goal in
-//!   {B}, the pusher in {B}, and the object's pose on the table (where
-//!   its edges are).
+//!   {B}, the pusher in {B}, the object's pose on the table (where
+//!   its edges are), and the contact: the gap between the pusher and the
+//!   object, and the normal and position of the outline's point closest
+//!   to the pusher. (Model files of the first version's 12-number
+//!   observation, without the contact, still load and act.)
 //! - **Reward**: sparse, as HER expects: 0 when the pose meets the success
 //!   thresholds of the goal (0.015 m, 2.5°, "Testing Details"), −1
 //!   otherwise. Pushing the object off the table is terminal, with the
@@ -67,18 +70,27 @@
 //! [`DdpgTrainer::default_targets`]). A run stopped by its cap keeps the
 //! actor that did best on a held-out evaluation.
 //!
+//! **Checkpoints** ([`DdpgTrainer::save_checkpoint`],
+//! [`DdpgTrainer::resume`]) hold the whole state, the HER buffer included,
+//! so a resumed run ends as an uninterrupted one would; `switchpush train
+//! --method ddpg-her` writes one every [`CHECKPOINT_EVERY`] epochs and at
+//! the end. A train task through the service keeps none (its buffer, up to
+//! 50 MB, is too large to upload every few epochs): a task whose worker
+//! dies starts again from its seed, and `switchpush repro` resumes at
+//! whole runs.
+//!
 //! **Not kept from baselines**: its running mean/std normaliser of
 //! observations (the observation is scaled by fixed, documented scales
-//! instead: deterministic and the same in training and in a model file),
-//! and checkpoints (a run is short; `switchpush repro` resumes at whole
-//! runs).
+//! instead: deterministic and the same in training and in a model file).
 
+mod checkpoint;
 mod config;
 pub mod env;
 mod her;
 mod model;
 mod train;
 
+pub use checkpoint::{DDPG_CHECKPOINT_FORMAT, DDPG_CHECKPOINT_VERSION};
 pub use config::{DdpgConfig, NoiseKind};
 pub use her::{Batch, HerBuffer, HerEpisode};
 pub use model::{ActorMeta, DDPG_MODEL_FORMAT, DDPG_MODEL_VERSION, DdpgModelFile, DdpgPolicy, OBSERVATION};
@@ -89,6 +101,12 @@ use crate::executor::{Episode, Executor};
 use crate::geometry::Pose;
 use crate::sim::Simulator;
 use nalgebra::Point2;
+
+/// Epochs between the checkpoints `switchpush train --method ddpg-her`
+/// writes: each holds the HER buffer (about 50 MB when full), so writing
+/// one per epoch (about a second of training) would cost more than it
+/// saves.
+pub const CHECKPOINT_EVERY: usize = 25;
 
 /// One simulated episode of a policy from `start` (simulator seed
 /// `seed`: its noise, its randomised friction, its first push point).

@@ -12,7 +12,7 @@ use super::super::LearnError;
 use super::super::model::{ObjectMeta, check_header, checked_weights, sha256_hex, write_atomic};
 use super::super::net::Mlp;
 use super::DdpgConfig;
-use super::env::{ACTIONS, Actor, OBS};
+use super::env::{ACTIONS, Actor, OBS, OBS_POSE_ONLY};
 use super::train::{DdpgMetrics, act};
 use crate::executor::ExecConfig;
 use crate::object::Object;
@@ -27,12 +27,14 @@ pub const DDPG_MODEL_VERSION: u32 = 1;
 /// The actor as a model file records it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActorMeta {
-    /// Input (12), hidden..., output (2).
+    /// Input (17; 12 in files of the first observation), hidden...,
+    /// output (2).
     pub layer_sizes: Vec<usize>,
     /// "relu" on the hidden layers; the output goes through `tanh`.
     pub activation: String,
     pub output: String,
-    /// `env::observe`'s inputs, in order.
+    /// `env::observe`'s inputs the actor reads, in order (the first 12
+    /// of them in files of the first observation).
     pub observation: Vec<String>,
     /// The action is a displacement of the pusher along {B}'s axes of at
     /// most this (m) each.
@@ -53,6 +55,11 @@ pub const OBSERVATION: [&str; OBS] = [
     "object_y/sy",
     "sin(theta)",
     "cos(theta)",
+    "gap/0.1",
+    "contact_normal_in_body_x",
+    "contact_normal_in_body_y",
+    "closest_point_in_body_x/0.1",
+    "closest_point_in_body_y/0.1",
 ];
 
 /// A DDPG-HER model file.
@@ -157,11 +164,22 @@ impl DdpgModelFile {
     pub fn network(&self, origin: &str) -> Result<Mlp, LearnError> {
         let bytes = checked_weights(&self.weights, &self.weights_sha256, origin, "DDPG-HER model file")?;
         let mlp = Mlp::from_bytes(&self.actor.layer_sizes, &bytes)?;
-        if mlp.inputs() != OBS || mlp.outputs() != ACTIONS {
+        // An actor of the first observation reads its first 12 entries
+        // (`Mlp::forward` ignores the rest), so it acts as it was trained.
+        if !(mlp.inputs() == OBS || mlp.inputs() == OBS_POSE_ONLY) || mlp.outputs() != ACTIONS {
             return Err(LearnError::Network(format!(
-                "the actor maps {} inputs to {} outputs; this build's observation has {OBS} and its action {ACTIONS}",
+                "the actor maps {} inputs to {} outputs; this build's observation has {OBS} (or the first \
+                 version's {OBS_POSE_ONLY}) and its action {ACTIONS}",
                 mlp.inputs(),
                 mlp.outputs()
+            )));
+        }
+        let names: Vec<&str> = self.actor.observation.iter().map(String::as_str).collect();
+        if names != OBSERVATION[..mlp.inputs()] {
+            return Err(LearnError::Network(format!(
+                "the actor reads the observation {names:?}; this build's first {} entries are {:?}",
+                mlp.inputs(),
+                &OBSERVATION[..mlp.inputs()]
             )));
         }
         Ok(mlp)
@@ -225,5 +243,66 @@ impl DdpgPolicy {
 impl Actor for DdpgPolicy {
     fn act(&mut self, obs: &[f32; OBS]) -> [f32; ACTIONS] {
         self.action(obs)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::train::DdpgMetrics;
+    use super::*;
+    use rand::SeedableRng;
+
+    fn file(inputs: usize, names: usize) -> DdpgModelFile {
+        let object = Object::builtin("L").unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let actor = Mlp::init(&[inputs, 8, ACTIONS], &mut rng);
+        let metrics = DdpgMetrics {
+            epochs: 0,
+            episodes: 0,
+            env_steps: 0,
+            updates: 0,
+            progress: Default::default(),
+            wall_s: 0.0,
+            final_eval: None,
+            per_epoch: Vec::new(),
+        };
+        let mut m = DdpgModelFile::new(
+            super::super::super::model::ObjectMeta::of(&object),
+            ExecConfig::default(),
+            DdpgConfig::default(),
+            1,
+            metrics,
+            &actor,
+        );
+        m.actor.observation.truncate(names);
+        m
+    }
+
+    #[test]
+    fn an_actor_of_the_first_observation_loads_and_reads_only_its_twelve_entries() {
+        let text = serde_json::to_string(&file(OBS_POSE_ONLY, OBS_POSE_ONLY)).unwrap();
+        let m = DdpgModelFile::parse(&text, "old.json").unwrap();
+        let p = DdpgPolicy::from_model(m, &Object::builtin("L").unwrap()).unwrap();
+        let mut obs = [0.3f32; OBS];
+        let a = p.action(&obs);
+        // The contact entries are not its inputs ...
+        obs[OBS_POSE_ONLY..].fill(-0.7);
+        assert_eq!(p.action(&obs), a);
+        // ... the pose error is.
+        obs[0] = -0.3;
+        assert_ne!(p.action(&obs), a);
+        // This build's actors read all 17.
+        let text = serde_json::to_string(&file(OBS, OBS)).unwrap();
+        DdpgModelFile::parse(&text, "new.json").unwrap();
+    }
+
+    #[test]
+    fn an_actor_whose_observation_names_disagree_is_refused_saying_so() {
+        let text = serde_json::to_string(&file(OBS, OBS_POSE_ONLY)).unwrap();
+        let e = DdpgModelFile::parse(&text, "x.json").unwrap_err().to_string();
+        assert!(e.contains("reads the observation") && e.contains("gap/0.1"), "{e}");
+        let text = serde_json::to_string(&file(9, 9)).unwrap();
+        let e = DdpgModelFile::parse(&text, "x.json").unwrap_err().to_string();
+        assert!(e.contains("maps 9 inputs"), "{e}");
     }
 }

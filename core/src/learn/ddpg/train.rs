@@ -94,7 +94,7 @@ pub struct DdpgMetrics {
     pub per_epoch: Vec<DdpgEpochMetrics>,
 }
 
-fn adam() -> ModuleOptimizer {
+pub(super) fn adam() -> ModuleOptimizer {
     AdamConfig::new().with_epsilon(1e-8).init()
 }
 
@@ -226,32 +226,32 @@ pub(crate) fn simulate(
 
 /// Trains a DDPG-HER actor and critic for one object.
 pub struct DdpgTrainer {
-    exec: Executor,
-    config: DdpgConfig,
-    targets: Targets,
-    seed: u64,
-    device: Device,
-    plain: Device,
-    actor: Option<QNet>,
-    critic: Option<QNet>,
-    actor_opt: ModuleOptimizer,
-    critic_opt: ModuleOptimizer,
+    pub(super) exec: Executor,
+    pub(super) config: DdpgConfig,
+    pub(super) targets: Targets,
+    pub(super) seed: u64,
+    pub(super) device: Device,
+    pub(super) plain: Device,
+    pub(super) actor: Option<QNet>,
+    pub(super) critic: Option<QNet>,
+    pub(super) actor_opt: ModuleOptimizer,
+    pub(super) critic_opt: ModuleOptimizer,
     /// The online actor's weights for acting (refreshed after each cycle).
-    acting: Mlp,
-    actor_target: Mlp,
-    critic_target: Mlp,
-    actor_target_net: QNet,
-    critic_target_net: QNet,
-    best: Option<Mlp>,
-    buffer: HerBuffer,
-    rng: ChaCha8Rng,
-    epoch: usize,
-    updates: u64,
-    env_steps: u64,
-    episodes: u64,
-    metrics: Vec<DdpgEpochMetrics>,
-    progress: DdpgProgress,
-    cancel: Option<Arc<AtomicBool>>,
+    pub(super) acting: Mlp,
+    pub(super) actor_target: Mlp,
+    pub(super) critic_target: Mlp,
+    pub(super) actor_target_net: QNet,
+    pub(super) critic_target_net: QNet,
+    pub(super) best: Option<Mlp>,
+    pub(super) buffer: HerBuffer,
+    pub(super) rng: ChaCha8Rng,
+    pub(super) epoch: usize,
+    pub(super) updates: u64,
+    pub(super) env_steps: u64,
+    pub(super) episodes: u64,
+    pub(super) metrics: Vec<DdpgEpochMetrics>,
+    pub(super) progress: DdpgProgress,
+    pub(super) cancel: Option<Arc<AtomicBool>>,
 }
 
 impl DdpgTrainer {
@@ -330,6 +330,11 @@ impl DdpgTrainer {
         &self.targets
     }
 
+    /// The run's seed.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
     pub fn epoch(&self) -> usize {
         self.epoch
     }
@@ -372,15 +377,25 @@ impl DdpgTrainer {
     /// critic loss, the actor loss and the mean Q(s, π(s)).
     fn update(&mut self) -> Result<(f32, f32, f32), LearnError> {
         let n = self.config.batch_size;
-        let ws = self.exec.config().sim.workspace;
-        let b = self.buffer.sample(n, self.config.her_k, &self.exec, &ws, &mut self.rng);
+        let scene = env::Scene::simulated(&self.exec);
+        let b = self.buffer.sample(
+            n,
+            self.config.her_k,
+            self.config.n_step,
+            self.config.gamma,
+            &self.exec,
+            &scene,
+            &mut self.rng,
+        );
         if b.rewards.len() != n {
             return Err(LearnError::Network("sampled an empty replay buffer".into()));
         }
         let gamma = self.config.gamma as f32;
         let floor = -1.0 / (1.0 - gamma);
-        // y = r + γ Q⁻(s′, π⁻(s′)), clipped to the values a −1/0 reward
-        // can have; a step off the table is worth failing for ever.
+        // y = r + γ Q⁻(s′, π⁻(s′)) (with n-step returns, the discounted
+        // sum of the rewards and γ^m), clipped to the values a −1/0
+        // reward can have; a step off the table is worth failing for ever
+        // from there.
         let next = Tensor::<2>::from_data(TensorData::new(b.next_obs, [n, OBS]), &self.plain);
         let a_next = self.actor_target_net.forward(next.clone()).tanh();
         let q_next = to_vec(
@@ -390,11 +405,8 @@ impl DdpgTrainer {
         )?;
         let y: Vec<f32> = (0..n)
             .map(|i| {
-                if b.terminal[i] {
-                    floor
-                } else {
-                    (b.rewards[i] + gamma * q_next[i]).clamp(floor, 0.0)
-                }
+                let after = if b.terminal[i] { floor } else { q_next[i] };
+                (b.rewards[i] + b.discounts[i] * after).clamp(floor, 0.0)
             })
             .collect();
         let obs = Tensor::<2>::from_data(TensorData::new(b.obs, [n, OBS]), &self.device);
