@@ -269,3 +269,59 @@ fn a_resumed_run_ends_as_the_uninterrupted_one_and_a_bad_checkpoint_says_why() {
         "{e}"
     );
 }
+
+#[test]
+fn before_the_trigger_screens_keep_the_best_actor_and_change_no_training() {
+    let run = |screen_every: usize| {
+        let config = DdpgConfig {
+            screen_every,
+            ..tiny(2)
+        };
+        let mut t = DdpgTrainer::new(
+            Object::builtin("T").unwrap(),
+            switchpush_core::executor::ExecConfig::default(),
+            config,
+            DdpgTrainer::default_targets(),
+            13,
+        )
+        .unwrap();
+        let plan = LoopPlan {
+            epochs: None,
+            max_epochs: Some(3),
+            eval_episodes: 0,
+            eval_seed: 7,
+        };
+        let out = train_ddpg(&mut t, &plan, &mut |_, _| -> Result<(), LearnError> { Ok(()) })
+            .unwrap()
+            .expect("not cancelled");
+        (t, out)
+    };
+    let (screened, out) = run(1);
+    let (plain, plain_out) = run(0);
+    let losses = |t: &DdpgTrainer| t.metrics().iter().map(|m| m.critic_loss).collect::<Vec<_>>();
+    assert_eq!(losses(&screened), losses(&plain), "a screen changed training");
+    let screens: Vec<f64> = screened
+        .metrics()
+        .iter()
+        .map(|m| {
+            let s = m.screen.expect("a screen every epoch");
+            assert_eq!((s.episodes, s.aborted), (30, false));
+            s.success_rate
+        })
+        .collect();
+    assert!(plain.metrics().iter().all(|m| m.screen.is_none()));
+    // The kept actor is the first best screen's.
+    let best = screens.iter().cloned().fold(f64::MIN, f64::max);
+    let first_best = screens.iter().position(|&s| s == best).unwrap() + 1;
+    assert_eq!(screened.kept_epoch(), first_best, "{screens:?}");
+    assert!(
+        out.outcome.contains("the best on a held-out evaluation"),
+        "{}",
+        out.outcome
+    );
+    assert!(
+        plain_out.outcome.contains("no held-out evaluation ran"),
+        "{}",
+        plain_out.outcome
+    );
+}

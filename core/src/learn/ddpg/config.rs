@@ -106,6 +106,16 @@ pub struct DdpgConfig {
     /// Greedy test episodes after each epoch (fresh starts), 0 to 1 000
     /// (default 10, as baselines).
     pub test_episodes: usize,
+    /// Until the greedy test reaches the stopping rule's trigger, a
+    /// 30-episode held-out screen runs every this many epochs, and the
+    /// best actor it sees is the one a run stopped at its cap keeps;
+    /// 0 to 10 000, 0 never (default 25: about 0.1 s per 25 s of
+    /// training). Without it, the 2 400-epoch runs on T and L, which
+    /// never reached the trigger, kept their last actors (0.117 and
+    /// 0.200) though their greedy test success had been well above
+    /// those (BENCHMARKS.md, "DDPG-HER"). Training itself is unchanged:
+    /// a screen draws nothing from the trainer's RNG.
+    pub screen_every: usize,
     /// Start-pose margin from the workspace edge (m), as the DQN's.
     pub start_margin: f64,
 }
@@ -132,6 +142,7 @@ impl Default for DdpgConfig {
             updates_per_cycle: 40,
             cycles_per_epoch: 10,
             test_episodes: 10,
+            screen_every: 25,
             start_margin: 0.0,
         }
     }
@@ -238,6 +249,7 @@ impl DdpgConfig {
         count("updates_per_cycle", self.updates_per_cycle, 0, 10_000)?;
         count("cycles_per_epoch", self.cycles_per_epoch, 1, 10_000)?;
         count("test_episodes", self.test_episodes, 0, 1_000)?;
+        count("screen_every", self.screen_every, 0, 10_000)?;
         if !(finite("start_margin", self.start_margin)? >= 0.0 && self.start_margin <= 0.2) {
             return Err(bad("start_margin", "must be in [0, 0.2] m"));
         }

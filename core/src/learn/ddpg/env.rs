@@ -87,10 +87,11 @@ impl<'a> Scene<'a> {
 ///   simulator), the unit normal into the object at the outline's point
 ///   closest to the pusher, in {B}, and that point in {B} over
 ///   [`PUSHER_SCALE`]. Entries 6–7 say the same in principle, but a small
-///   network learns an outline's faces from them slowly: with only 0–11
-///   the greedy actor of 2 400 epochs on L still spent most of its failed
-///   episodes in a two-step cycle beside the object, never touching it
-///   (BENCHMARKS.md, "DDPG-HER").
+///   network must learn an outline's faces from them: with only 0–11, 9
+///   of the 75 episodes the greedy actor of 2 400 epochs on L ran out of
+///   steps in never moved the object, the pusher stepping back and forth
+///   beside it (BENCHMARKS.md, "DDPG-HER"). The entries cost little and
+///   did no harm; n-step returns did more (`DdpgConfig::n_step`).
 ///
 /// Only 0–5 depend on the goal, which HER relabels.
 pub fn observe(pose: &Pose, pusher: Point2<f64>, goal: &Pose, scene: &Scene) -> [f32; OBS] {

@@ -67,8 +67,9 @@
 //! `targets.train_success`, a 30-episode held-out screen and a
 //! 120-episode evaluation follow each epoch, and training stops when the
 //! evaluation reaches `targets.stop_success` (0.9 by default,
-//! [`DdpgTrainer::default_targets`]). A run stopped by its cap keeps the
-//! actor that did best on a held-out evaluation.
+//! [`DdpgTrainer::default_targets`]). Before the trigger, a screen runs
+//! every [`DdpgConfig::screen_every`] epochs. A run stopped by its cap
+//! keeps the actor that did best on a held-out evaluation.
 //!
 //! **Checkpoints** ([`DdpgTrainer::save_checkpoint`],
 //! [`DdpgTrainer::resume`]) hold the whole state, the HER buffer included,

@@ -540,6 +540,20 @@ impl DdpgTrainer {
             if met {
                 self.progress.targets_met_epoch = Some(self.epoch);
             }
+        } else if check_targets
+            && self.progress.test_target_epoch.is_none()
+            && self.config.screen_every > 0
+            && self.epoch.is_multiple_of(self.config.screen_every)
+            && self.targets.screen_episodes > 0
+        {
+            // Before the trigger, a whole screen (no early stop) now and
+            // then, so that a run the cap stops keeps its best actor even
+            // when the greedy test never reached the trigger.
+            let t = self.targets;
+            let e = self.evaluate_policy(t.screen_episodes, self.seed.wrapping_add(t.eval_seed_offset), None)?;
+            screen = Some(e);
+            self.progress.last_screen = Some(e);
+            self.note_best(&e, false);
         }
         let eval_s = t3.elapsed().as_secs_f64();
         let wall_s = wall.elapsed().as_secs_f64();
