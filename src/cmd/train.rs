@@ -116,6 +116,23 @@ fn decision_time_us(trainer: &Trainer) -> Result<f64> {
     Ok(t.elapsed().as_secs_f64() * 1e6 / n as f64)
 }
 
+/// The `--log` file, if asked for: appended to on `--resume`, else made
+/// anew.
+pub(crate) fn open_log(a: &TrainArgs) -> Result<Option<std::fs::File>> {
+    a.log
+        .as_ref()
+        .map(|path| {
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(a.resume)
+                .write(true)
+                .truncate(!a.resume)
+                .open(path)
+                .with_context(|| format!("--log {}", path.display()))
+        })
+        .transpose()
+}
+
 /// `<out>.ckpt`.
 pub fn checkpoint_path(out: &Path) -> PathBuf {
     let mut p = out.as_os_str().to_owned();
@@ -248,18 +265,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         eval_seed: a.eval_seed,
     };
     let cap = plan.cap(&trainer);
-    let log = match &a.log {
-        Some(path) => Some(
-            std::fs::OpenOptions::new()
-                .create(true)
-                .append(a.resume)
-                .write(true)
-                .truncate(!a.resume)
-                .open(path)
-                .with_context(|| format!("--log {}", path.display()))?,
-        ),
-        None => None,
-    };
+    let log = open_log(&a)?;
     let pb = bar(cap as u64);
     pb.set_position(trainer.epoch().min(cap) as u64);
     let mut hooks = Hooks { ckpt: &ckpt, log, pb };

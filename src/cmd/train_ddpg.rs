@@ -107,18 +107,7 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         eval_seed: a.eval_seed,
     };
     let cap = a.epochs.unwrap_or(a.max_epochs);
-    let mut log = match &a.log {
-        Some(path) => Some(
-            std::fs::OpenOptions::new()
-                .create(true)
-                .append(a.resume)
-                .write(true)
-                .truncate(!a.resume)
-                .open(path)
-                .with_context(|| format!("--log {}", path.display()))?,
-        ),
-        None => None,
-    };
+    let mut log = super::train::open_log(a)?;
     let pb = super::train::bar(cap as u64);
     let out = train_ddpg(&mut trainer, &plan, &mut |t, m: &DdpgEpochMetrics| -> Result<()> {
         if let Some(f) = log.as_mut() {

@@ -140,6 +140,86 @@ fn io(path: &Path, e: impl std::fmt::Display) -> LearnError {
     }
 }
 
+/// A ChaCha8 RNG's exact state as a checkpoint keeps it (hex seed, stream,
+/// word position), so a resumed run draws what the uninterrupted one would.
+#[derive(Serialize, Deserialize)]
+pub(crate) struct RngState {
+    seed: String,
+    stream: u64,
+    word_pos: String,
+}
+
+impl RngState {
+    pub(crate) fn of(rng: &rand_chacha::ChaCha8Rng) -> RngState {
+        RngState {
+            seed: hex::encode(rng.get_seed()),
+            stream: rng.get_stream(),
+            word_pos: rng.get_word_pos().to_string(),
+        }
+    }
+
+    /// The RNG again; an error names the field that is wrong.
+    pub(crate) fn restore(&self) -> Result<rand_chacha::ChaCha8Rng, String> {
+        use rand::SeedableRng;
+        let seed: [u8; 32] = hex::decode(&self.seed)
+            .map_err(|e| format!("rng.seed: {e}"))?
+            .try_into()
+            .map_err(|_| "rng.seed: expected 32 bytes".to_string())?;
+        let mut rng = rand_chacha::ChaCha8Rng::from_seed(seed);
+        rng.set_stream(self.stream);
+        rng.set_word_pos(
+            self.word_pos
+                .parse::<u128>()
+                .map_err(|e| format!("rng.word_pos: {e}"))?,
+        );
+        Ok(rng)
+    }
+}
+
+/// A checkpoint file's bytes: the line `<format> <sha256 of the rest>`,
+/// then `rest`.
+pub(crate) fn checkpoint_bytes(format: &str, rest: &[u8]) -> Vec<u8> {
+    let mut out = format!("{format} {}\n", sha256_hex(rest)).into_bytes();
+    out.extend(rest);
+    out
+}
+
+/// What follows the header line of a checkpoint file
+/// ([`checkpoint_bytes`]), once the header names `format` and the sha256
+/// matches; `origin` and `what` name the file in errors.
+pub(crate) fn checked_checkpoint<'a>(
+    data: &'a [u8],
+    format: &str,
+    origin: &str,
+    what: &'static str,
+) -> Result<&'a [u8], LearnError> {
+    let fmt = |message: String| LearnError::Format {
+        path: origin.to_string(),
+        what,
+        message,
+    };
+    let head_end = data
+        .iter()
+        .position(|&c| c == b'\n')
+        .ok_or_else(|| fmt("no header line".into()))?;
+    let head = std::str::from_utf8(&data[..head_end]).map_err(|_| fmt("the header line is not text".into()))?;
+    let expected = head
+        .strip_prefix(format)
+        .map(str::trim)
+        .ok_or_else(|| fmt(format!("does not start with {format:?}")))?;
+    let rest = &data[head_end + 1..];
+    let actual = sha256_hex(rest);
+    if !actual.eq_ignore_ascii_case(expected) {
+        return Err(LearnError::Corrupt {
+            path: origin.to_string(),
+            what,
+            expected: expected.to_string(),
+            actual,
+        });
+    }
+    Ok(rest)
+}
+
 /// Writes `bytes` to `path` through a temporary file and a rename, so a
 /// crash leaves either the old file or the new one.
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {

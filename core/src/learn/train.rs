@@ -1,7 +1,7 @@
 //! The DQN trainer: epochs of ε-greedy episodes in the executor, replay,
 //! Double-DQN targets, Huber loss, burn's optimizer, checkpoints.
 
-use super::model::{ModelFile, ObjectMeta, QPolicy, sha256_hex, write_atomic};
+use super::model::{ModelFile, ObjectMeta, QPolicy, RngState, checked_checkpoint, checkpoint_bytes, write_atomic};
 use super::net::{Mlp, QNet, argmax, masked_argmax, to_vec};
 use super::replay::{self, ReplayBuffer, Transition};
 use super::reward::{self, StepOutcome};
@@ -280,13 +280,6 @@ pub struct Trainer {
     /// episode of any phase: training, the held-out checks, the final
     /// evaluation.
     cancel: Option<Arc<AtomicBool>>,
-}
-
-#[derive(Serialize, Deserialize)]
-struct RngState {
-    seed: String,
-    stream: u64,
-    word_pos: String,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -829,11 +822,7 @@ impl Trainer {
             updates: self.updates,
             env_steps: self.env_steps,
             episodes: self.episodes,
-            rng: RngState {
-                seed: hex::encode(self.rng.get_seed()),
-                stream: self.rng.get_stream(),
-                word_pos: self.rng.get_word_pos().to_string(),
-            },
+            rng: RngState::of(&self.rng),
             layer_sizes: self.target.sizes(),
             online: hex::encode(&online[..]),
             optimizer: hex::encode(&optimizer[..]),
@@ -846,8 +835,7 @@ impl Trainer {
             best: self.best.as_ref().map(|b| hex::encode(b.to_bytes())),
         };
         let json = serde_json::to_string(&body).map_err(|e| net_err("serialising the checkpoint", e))?;
-        let text = format!("{CHECKPOINT_FORMAT} {}\n{json}", sha256_hex(json.as_bytes()));
-        write_atomic(path, text.as_bytes())
+        write_atomic(path, &checkpoint_bytes(CHECKPOINT_FORMAT, json.as_bytes()))
     }
 
     /// Continues a run from a checkpoint written by [`save_checkpoint`](Self::save_checkpoint)
@@ -859,25 +847,12 @@ impl Trainer {
             what: "checkpoint",
             message,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| LearnError::Io {
+        let data = std::fs::read(path).map_err(|e| LearnError::Io {
             path: origin.clone(),
             message: e.to_string(),
         })?;
-        let (head, json) = text.split_once('\n').ok_or_else(|| fmt("no header line".into()))?;
-        let expected = head
-            .strip_prefix(CHECKPOINT_FORMAT)
-            .map(str::trim)
-            .ok_or_else(|| fmt(format!("does not start with {CHECKPOINT_FORMAT:?}")))?;
-        let actual = sha256_hex(json.as_bytes());
-        if !actual.eq_ignore_ascii_case(expected) {
-            return Err(LearnError::Corrupt {
-                path: origin,
-                what: "checkpoint",
-                expected: expected.to_string(),
-                actual,
-            });
-        }
-        let b: CheckpointBody = serde_json::from_str(json).map_err(|e| fmt(e.to_string()))?;
+        let json = checked_checkpoint(&data, CHECKPOINT_FORMAT, &origin, "checkpoint")?;
+        let b: CheckpointBody = serde_json::from_slice(json).map_err(|e| fmt(e.to_string()))?;
         if b.format != CHECKPOINT_FORMAT {
             return Err(fmt(format!("format is {:?}", b.format)));
         }
@@ -927,18 +902,7 @@ impl Trainer {
             actions,
             with_masks,
         )?;
-        let seed: [u8; 32] = unhex("rng.seed", &b.rng.seed)?
-            .try_into()
-            .map_err(|_| fmt("rng.seed: expected 32 bytes".into()))?;
-        let mut rng = ChaCha8Rng::from_seed(seed);
-        rng.set_stream(b.rng.stream);
-        rng.set_word_pos(
-            b.rng
-                .word_pos
-                .parse::<u128>()
-                .map_err(|e| fmt(format!("rng.word_pos: {e}")))?,
-        );
-        t.rng = rng;
+        t.rng = b.rng.restore().map_err(fmt)?;
         t.epoch = b.epoch;
         t.updates = b.updates;
         t.env_steps = b.env_steps;

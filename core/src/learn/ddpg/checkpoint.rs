@@ -9,7 +9,7 @@
 //! about 50 MB at the default capacity: too large for hex in the JSON, as
 //! the DQN's far smaller replay is kept).
 
-use super::super::model::{ObjectMeta, sha256_hex, write_atomic};
+use super::super::model::{ObjectMeta, RngState, checked_checkpoint, checkpoint_bytes, write_atomic};
 use super::super::net::Mlp;
 use super::super::{LearnError, Targets};
 use super::DdpgConfig;
@@ -20,8 +20,6 @@ use crate::object::Object;
 use burn::module::Module;
 use burn::store::ModuleRecord;
 use burn::tensor::Bytes;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -29,13 +27,6 @@ use std::path::Path;
 pub const DDPG_CHECKPOINT_FORMAT: &str = "switchpush-ddpg-her-checkpoint";
 /// The checkpoint version this build writes and reads.
 pub const DDPG_CHECKPOINT_VERSION: u32 = 1;
-
-#[derive(Serialize, Deserialize)]
-struct RngState {
-    seed: String,
-    stream: u64,
-    word_pos: String,
-}
 
 /// The JSON line of a checkpoint.
 #[derive(Serialize, Deserialize)]
@@ -106,11 +97,7 @@ impl DdpgTrainer {
             updates: self.updates,
             env_steps: self.env_steps,
             episodes: self.episodes,
-            rng: RngState {
-                seed: hex::encode(self.rng.get_seed()),
-                stream: self.rng.get_stream(),
-                word_pos: self.rng.get_word_pos().to_string(),
-            },
+            rng: RngState::of(&self.rng),
             actor: record(&self.actor, "actor")?,
             critic: record(&self.critic, "critic")?,
             actor_opt: optimizer(&self.actor_opt, "actor's optimizer")?,
@@ -127,9 +114,7 @@ impl DdpgTrainer {
         rest.extend(json.as_bytes());
         rest.push(b'\n');
         rest.extend(&replay);
-        let mut text = format!("{DDPG_CHECKPOINT_FORMAT} {}\n", sha256_hex(&rest)).into_bytes();
-        text.extend(rest);
-        write_atomic(path, &text)
+        write_atomic(path, &checkpoint_bytes(DDPG_CHECKPOINT_FORMAT, &rest))
     }
 
     /// Continues a run from a checkpoint [`save_checkpoint`](Self::save_checkpoint)
@@ -146,24 +131,11 @@ impl DdpgTrainer {
             path: origin.clone(),
             message: e.to_string(),
         })?;
-        let split = |b: &[u8]| b.iter().position(|&c| c == b'\n');
-        let head_end = split(&data).ok_or_else(|| fmt("no header line".into()))?;
-        let head = std::str::from_utf8(&data[..head_end]).map_err(|_| fmt("the header line is not text".into()))?;
-        let expected = head
-            .strip_prefix(DDPG_CHECKPOINT_FORMAT)
-            .map(str::trim)
-            .ok_or_else(|| fmt(format!("does not start with {DDPG_CHECKPOINT_FORMAT:?}")))?;
-        let rest = &data[head_end + 1..];
-        let actual = sha256_hex(rest);
-        if !actual.eq_ignore_ascii_case(expected) {
-            return Err(LearnError::Corrupt {
-                path: origin,
-                what: "DDPG-HER checkpoint",
-                expected: expected.to_string(),
-                actual,
-            });
-        }
-        let json_end = split(rest).ok_or_else(|| fmt("no JSON line".into()))?;
+        let rest = checked_checkpoint(&data, DDPG_CHECKPOINT_FORMAT, &origin, "DDPG-HER checkpoint")?;
+        let json_end = rest
+            .iter()
+            .position(|&c| c == b'\n')
+            .ok_or_else(|| fmt("no JSON line".into()))?;
         let b: Body = serde_json::from_slice(&rest[..json_end]).map_err(|e| fmt(e.to_string()))?;
         if b.format != DDPG_CHECKPOINT_FORMAT {
             return Err(fmt(format!("format is {:?}", b.format)));
@@ -185,10 +157,9 @@ impl DdpgTrainer {
             )));
         }
         b.object.check(&object)?;
-        let mut targets = targets.unwrap_or(b.targets);
         // Only the cap may change.
-        targets = Targets {
-            max_epochs: targets.max_epochs,
+        let targets = Targets {
+            max_epochs: targets.map_or(b.targets.max_epochs, |t| t.max_epochs),
             ..b.targets
         };
         let mut t = DdpgTrainer::new(object, b.exec, b.config, targets, b.seed)?;
@@ -225,18 +196,7 @@ impl DdpgTrainer {
             return Err(fmt("the networks' sizes do not match the configuration's".into()));
         }
         t.buffer = HerBuffer::from_bytes(t.config.replay_capacity, replay).map_err(|e| fmt(format!("replay: {e}")))?;
-        let seed: [u8; 32] = unhex("rng.seed", &b.rng.seed)?
-            .try_into()
-            .map_err(|_| fmt("rng.seed: expected 32 bytes".into()))?;
-        let mut rng = ChaCha8Rng::from_seed(seed);
-        rng.set_stream(b.rng.stream);
-        rng.set_word_pos(
-            b.rng
-                .word_pos
-                .parse::<u128>()
-                .map_err(|e| fmt(format!("rng.word_pos: {e}")))?,
-        );
-        t.rng = rng;
+        t.rng = b.rng.restore().map_err(fmt)?;
         if b.metrics.len() != b.epoch {
             return Err(fmt(format!("{} epoch metrics for {} epochs", b.metrics.len(), b.epoch)));
         }
