@@ -271,6 +271,65 @@ fn a_resumed_run_ends_as_the_uninterrupted_one_and_a_bad_checkpoint_says_why() {
 }
 
 #[test]
+fn twin_critics_change_the_run_and_resume_exactly() {
+    let twin = |threads: usize| DdpgConfig {
+        twin_critics: true,
+        target_noise: 0.2,
+        ..tiny(threads)
+    };
+    let make = |config: DdpgConfig| {
+        DdpgTrainer::new(
+            Object::builtin("T").unwrap(),
+            ExecConfig::default(),
+            config,
+            DdpgTrainer::default_targets(),
+            11,
+        )
+        .unwrap()
+    };
+    let (mut a, mut one) = (make(twin(2)), trainer(2, 11));
+    for _ in 0..2 {
+        let (ma, mo) = (a.train_epoch(false).unwrap(), one.train_epoch(false).unwrap());
+        // The same rollouts in the first epoch (the second critic is drawn
+        // after the actor and the first critic), but other targets, so
+        // other losses.
+        assert_ne!(ma.critic_loss, mo.critic_loss);
+    }
+    assert_ne!(a.model_file(None).weights_sha256, one.model_file(None).weights_sha256);
+    // The same seed on another thread count is the same run.
+    let mut c = make(twin(1));
+    c.train_epoch(false).unwrap();
+    c.train_epoch(false).unwrap();
+    assert_eq!(c.model_file(None).weights_sha256, a.model_file(None).weights_sha256);
+    // A checkpoint carries the second critic, its optimiser and its target.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("twin.ckpt");
+    a.save_checkpoint(&path).unwrap();
+    let mut b = DdpgTrainer::resume(&path, Object::builtin("T").unwrap(), None).unwrap();
+    for _ in 0..2 {
+        let (ma, mb) = (a.train_epoch(false).unwrap(), b.train_epoch(false).unwrap());
+        assert_eq!(
+            (ma.critic_loss, ma.actor_loss, ma.mean_q, ma.env_steps),
+            (mb.critic_loss, mb.actor_loss, mb.mean_q, mb.env_steps)
+        );
+    }
+    assert_eq!(a.model_file(None).weights_sha256, b.model_file(None).weights_sha256);
+    // A single critic's checkpoint has no second one (and reads as
+    // before the field existed); bad settings are named.
+    let single = dir.path().join("one.ckpt");
+    one.save_checkpoint(&single).unwrap();
+    let text = std::fs::read(&single).unwrap();
+    assert!(!String::from_utf8_lossy(&text[..text.len().min(1 << 20)]).contains("\"twin\""));
+    for (bad, field) in [
+        (r#"{"target_noise": 1.5}"#, "c.target_noise:"),
+        (r#"{"twin_critics": 1}"#, "c.twin_critics"),
+    ] {
+        let e = DdpgConfig::from_json(bad, "c").unwrap_err();
+        assert!(e.starts_with(field), "{bad}: {e}");
+    }
+}
+
+#[test]
 fn before_the_trigger_screens_keep_the_best_actor_and_change_no_training() {
     let run = |screen_every: usize| {
         let config = DdpgConfig {
@@ -310,12 +369,36 @@ fn before_the_trigger_screens_keep_the_best_actor_and_change_no_training() {
         })
         .collect();
     assert!(plain.metrics().iter().all(|m| m.screen.is_none()));
-    // The kept actor is the first best screen's.
+    // Stopped at the cap, the run compared its screened actors (all
+    // three: fewer than FINALISTS) on fresh starts and kept the best of
+    // them; the number it recorded is that actor's, on those starts.
     let best = screens.iter().cloned().fold(f64::MIN, f64::max);
-    let first_best = screens.iter().position(|&s| s == best).unwrap() + 1;
-    assert_eq!(screened.kept_epoch(), first_best, "{screens:?}");
+    assert_eq!(screened.progress().best_success, Some(best), "{screens:?}");
+    let chosen = screened.progress().chosen.expect("finalists compared");
+    assert_eq!((chosen.finalists, chosen.episodes), (3.min(ddpg::FINALISTS), 120));
+    assert_eq!(screened.kept_epoch(), chosen.epoch);
+    assert_eq!(chosen.screen, screens[chosen.epoch - 1]);
+    let exec = Executor::new(Object::builtin("T").unwrap(), ExecConfig::default()).unwrap();
+    let policy = DdpgPolicy::from_model(out.model.clone(), exec.object()).unwrap();
+    let (again, _) = ddpg::evaluate(
+        &exec,
+        &policy,
+        &switchpush_core::eval::EvalConfig {
+            episodes: chosen.episodes,
+            seed: chosen.seed,
+            ..Default::default()
+        },
+        3,
+    )
+    .unwrap();
+    assert_eq!(again.success_rate, chosen.success);
+    // Those starts are none of the screens' or the final evaluation's.
+    assert!(![1000013, 2000013, 7].contains(&chosen.seed), "{}", chosen.seed);
     assert!(
-        out.outcome.contains("the best on a held-out evaluation"),
+        out.outcome.contains(&format!(
+            "the actor of epoch {}, the best of the 3 best-screened actors",
+            chosen.epoch
+        )),
         "{}",
         out.outcome
     );

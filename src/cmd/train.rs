@@ -48,9 +48,10 @@ pub struct TrainArgs {
     /// epochs count); without it, until the targets are met.
     #[arg(long)]
     pub(crate) epochs: Option<usize>,
-    /// Hard cap on epochs when training to the targets.
-    #[arg(long = "max-epochs", default_value_t = 200)]
-    pub(crate) max_epochs: usize,
+    /// Hard cap on epochs when training to the targets (default 200 for
+    /// the DQN, 1200 for DDPG-HER: see `DdpgTrainer::default_targets`).
+    #[arg(long = "max-epochs")]
+    pub(crate) max_epochs: Option<usize>,
     /// Continue from the checkpoint next to --out.
     #[arg(long)]
     pub(crate) resume: bool,
@@ -170,7 +171,9 @@ fn train_config(a: &TrainArgs) -> Result<TrainConfig> {
     if let Some(n) = a.episodes_per_epoch {
         config.episodes_per_epoch = n;
     }
-    config.targets.max_epochs = a.max_epochs;
+    config.targets.max_epochs = a
+        .max_epochs
+        .unwrap_or(switchpush_core::learn::Targets::default().max_epochs);
     config.validate()?;
     Ok(config)
 }
@@ -260,7 +263,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let fixed = a.epochs;
     let plan = LoopPlan {
         epochs: fixed,
-        max_epochs: Some(a.max_epochs),
+        max_epochs: Some(config.targets.max_epochs),
         eval_episodes: a.eval_episodes,
         eval_seed: a.eval_seed,
     };

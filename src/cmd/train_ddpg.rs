@@ -82,7 +82,9 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     }
     let config = ddpg_config(a)?;
     let mut targets = DdpgTrainer::default_targets();
-    targets.max_epochs = a.max_epochs;
+    if let Some(m) = a.max_epochs {
+        targets.max_epochs = m;
+    }
     let ckpt = super::train::checkpoint_path(&a.out);
     let mut trainer = if a.resume {
         let t = DdpgTrainer::resume(&ckpt, object, Some(targets))
@@ -102,11 +104,11 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     };
     let plan = LoopPlan {
         epochs: a.epochs,
-        max_epochs: Some(a.max_epochs),
+        max_epochs: Some(targets.max_epochs),
         eval_episodes: a.eval_episodes,
         eval_seed: a.eval_seed,
     };
-    let cap = a.epochs.unwrap_or(a.max_epochs);
+    let cap = a.epochs.unwrap_or(targets.max_epochs);
     let mut log = super::train::open_log(a)?;
     let pb = super::train::bar(cap as u64);
     let out = train_ddpg(&mut trainer, &plan, &mut |t, m: &DdpgEpochMetrics| -> Result<()> {

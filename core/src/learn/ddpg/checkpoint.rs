@@ -1,6 +1,7 @@
 //! DDPG-HER checkpoints: everything a run needs to go on exactly where it
 //! stopped (the actor, the critic, their Adam states, the target networks,
-//! the best actor so far, the HER buffer, the RNG, the counts and the
+//! TD3's second critic when there is one, the best actor so far and the
+//! finalists, the HER buffer, the RNG, the counts and the
 //! metrics), so that a resumed run ends as an uninterrupted one would.
 //!
 //! A checkpoint file is three parts: a first line
@@ -14,7 +15,7 @@ use super::super::net::Mlp;
 use super::super::{LearnError, Targets};
 use super::DdpgConfig;
 use super::her::HerBuffer;
-use super::train::{DdpgEpochMetrics, DdpgProgress, DdpgTrainer, adam};
+use super::train::{DdpgEpochMetrics, DdpgProgress, DdpgTrainer, FINALISTS, Finalist, adam};
 use crate::executor::ExecConfig;
 use crate::object::Object;
 use burn::module::Module;
@@ -53,12 +54,38 @@ struct Body {
     /// Little-endian f32 weights (hex) of the target networks.
     actor_target: String,
     critic_target: String,
+    /// With `twin_critics`: the second critic (burnpack, hex), its Adam
+    /// state and its target's weights. Absent otherwise, and in the
+    /// checkpoints of builds before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    twin: Option<TwinBody>,
     /// The actor of the best held-out evaluation so far, if any.
     best: Option<String>,
+    /// The finalists a run stopped at its cap chooses among, best first
+    /// (none in the checkpoints of builds before them).
+    #[serde(default)]
+    finalists: Vec<FinalistBody>,
     metrics: Vec<DdpgEpochMetrics>,
     progress: DdpgProgress,
     /// Bytes of the HER buffer after the JSON line, and their sha256.
     replay_bytes: usize,
+}
+
+/// A checkpoint's finalist: its epoch, its held-out success, its weights
+/// (hex of little-endian f32).
+#[derive(Serialize, Deserialize)]
+struct FinalistBody {
+    epoch: usize,
+    screen: f64,
+    actor: String,
+}
+
+/// A checkpoint's second critic.
+#[derive(Serialize, Deserialize)]
+struct TwinBody {
+    critic: String,
+    opt: String,
+    target: String,
 }
 
 fn net_err(what: &str, e: impl std::fmt::Display) -> LearnError {
@@ -84,6 +111,14 @@ impl DdpgTrainer {
             let bytes = o.into_bytes().map_err(|e| net_err(&format!("saving the {what}"), e))?;
             Ok(hex::encode(&bytes[..]))
         };
+        let twin = match &self.twin {
+            Some(t) => Some(TwinBody {
+                critic: record(&t.net, "second critic")?,
+                opt: optimizer(&t.opt, "second critic's optimizer")?,
+                target: hex::encode(t.target.to_bytes()),
+            }),
+            None => None,
+        };
         let replay = self.buffer.to_bytes();
         let body = Body {
             format: DDPG_CHECKPOINT_FORMAT.into(),
@@ -104,7 +139,17 @@ impl DdpgTrainer {
             critic_opt: optimizer(&self.critic_opt, "critic's optimizer")?,
             actor_target: hex::encode(self.actor_target.to_bytes()),
             critic_target: hex::encode(self.critic_target.to_bytes()),
+            twin,
             best: self.best.as_ref().map(|b| hex::encode(b.to_bytes())),
+            finalists: self
+                .finalists
+                .iter()
+                .map(|f| FinalistBody {
+                    epoch: f.epoch,
+                    screen: f.screen,
+                    actor: hex::encode(f.actor.to_bytes()),
+                })
+                .collect(),
             metrics: self.metrics.clone(),
             progress: self.progress,
             replay_bytes: replay.len(),
@@ -185,10 +230,37 @@ impl DdpgTrainer {
         t.critic_target = Mlp::from_bytes(&critic_sizes, &unhex("critic_target", &b.critic_target)?)?;
         t.actor_target_net = t.actor_target.to_burn(&t.plain);
         t.critic_target_net = t.critic_target.to_burn(&t.plain);
+        match (t.twin.as_mut(), &b.twin) {
+            (Some(twin), Some(tb)) => {
+                twin.net = Some(load(twin.net.take(), "twin.critic", &tb.critic)?);
+                twin.opt = adam()
+                    .from_bytes(Bytes::from_bytes_vec(unhex("twin.opt", &tb.opt)?))
+                    .map_err(|e| fmt(format!("twin.opt: {e}")))?;
+                twin.target = Mlp::from_bytes(&critic_sizes, &unhex("twin.target", &tb.target)?)?;
+                twin.target_net = twin.target.to_burn(&t.plain);
+            }
+            (None, None) => {}
+            (Some(_), None) => return Err(fmt("twin_critics is set but the second critic is missing".into())),
+            (None, Some(_)) => return Err(fmt("a second critic, but twin_critics is not set".into())),
+        }
         t.best = match &b.best {
             Some(h) => Some(Mlp::from_bytes(&actor_sizes, &unhex("best", h)?)?),
             None => None,
         };
+        t.finalists = b
+            .finalists
+            .iter()
+            .map(|f| {
+                Ok(Finalist {
+                    epoch: f.epoch,
+                    screen: f.screen,
+                    actor: Mlp::from_bytes(&actor_sizes, &unhex("finalists", &f.actor)?)?,
+                })
+            })
+            .collect::<Result<Vec<_>, LearnError>>()?;
+        if t.finalists.len() > FINALISTS {
+            return Err(fmt(format!("{} finalists, at most {FINALISTS}", t.finalists.len())));
+        }
         let actor = t.actor.as_ref().ok_or_else(|| fmt("actor: missing".into()))?;
         t.acting = Mlp::from_burn(actor)?;
         let critic = t.critic.as_ref().ok_or_else(|| fmt("critic: missing".into()))?;

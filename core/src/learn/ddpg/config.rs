@@ -15,6 +15,10 @@ use super::super::{LearnError, bad};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+/// The clip of [`DdpgConfig::target_noise`]'s draws, in units of the
+/// action bound (TD3's `c` = 0.5).
+pub const TARGET_NOISE_CLIP: f64 = 0.5;
+
 /// Exploration noise added to the actor's action while training.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", tag = "kind")]
@@ -31,11 +35,15 @@ pub enum NoiseKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DdpgConfig {
-    /// Hidden widths of the actor and of the critic (default 64, 64;
-    /// baselines: 3 × 256, the `paper` preset). On this project's two
-    /// cores an update of batch 256 takes about 2 ms at 64-64 and 6 ms at
-    /// 128-128, and within the same wall time the smaller network learned
-    /// no worse (BENCHMARKS.md, "DDPG-HER"). 1 to 4 layers of 1 to 512.
+    /// Hidden widths of the actor and of the critic (default 256, 256;
+    /// baselines: 3 × 256, the `paper` preset). 1 to 4 layers of 1 to
+    /// 512. The network's size was what held DDPG-HER back here: on L,
+    /// seed 1, the greedy test success of epochs 451–600 was 0.092 at
+    /// 64-64, 0.343 at 128-128 and 0.635 at 256-256, and only 256-256
+    /// met the 0.9 held-out target (at epoch 762; 128-128 levelled off
+    /// at about 0.74 by epoch 2 400). An epoch of 256-256 costs about
+    /// three times one of 128-128, and it still did better in the same
+    /// wall time (BENCHMARKS.md, "DDPG-HER: the network's size").
     pub hidden: Vec<usize>,
     /// Adam learning rates of the actor and the critic, in (0, 1]
     /// (default 3e-4 each; baselines: 1e-3). At 1e-3 with τ = 0.05 a run
@@ -71,6 +79,21 @@ pub struct DdpgConfig {
     /// 5 and 8 had stalled, 3 was still rising (BENCHMARKS.md,
     /// "DDPG-HER").
     pub n_step: usize,
+    /// TD3's clipped double Q (Fujimoto et al. 2018, "Addressing function
+    /// approximation error in actor-critic methods"): two critics, each
+    /// trained towards the smaller of their two target networks' values,
+    /// the actor ascending the first (default false, as baselines'
+    /// DDPG). The usual cure for a critic that overestimates: both the
+    /// 2 400-epoch runs on T and L peaked and then fell off slowly
+    /// (BENCHMARKS.md, "DDPG-HER"). An update costs about 1.4 times as
+    /// much.
+    pub twin_critics: bool,
+    /// TD3's target policy smoothing: Gaussian noise of this standard
+    /// deviation (in units of the action bound, clipped to
+    /// ±[`TARGET_NOISE_CLIP`]) added to the target actor's action before
+    /// the target critics value it, in [0, 1] (default 0: none, as DDPG;
+    /// TD3: 0.2). Its draws come from the trainer's RNG.
+    pub target_noise: f64,
     /// Exploration noise (default Gaussian, σ = 0.2).
     pub noise: NoiseKind,
     /// Probability of a uniformly random action while training, in [0, 1]
@@ -123,7 +146,7 @@ pub struct DdpgConfig {
 impl Default for DdpgConfig {
     fn default() -> Self {
         DdpgConfig {
-            hidden: vec![64, 64],
+            hidden: vec![256, 256],
             actor_lr: 3e-4,
             critic_lr: 3e-4,
             gamma: 0.98,
@@ -132,6 +155,8 @@ impl Default for DdpgConfig {
             replay_capacity: 1_000_000,
             her_k: 4,
             n_step: 3,
+            twin_critics: false,
+            target_noise: 0.0,
             noise: NoiseKind::Gaussian { sigma: 0.2 },
             random_eps: 0.3,
             action_l2: 0.0,
@@ -216,6 +241,12 @@ impl DdpgConfig {
         count("replay_capacity", self.replay_capacity, 1_000, 2_000_000)?;
         count("her_k", self.her_k, 0, 16)?;
         count("n_step", self.n_step, 1, 16)?;
+        if !(0.0..=1.0).contains(&finite("target_noise", self.target_noise)?) {
+            return Err(bad(
+                "target_noise",
+                format!("must be in [0, 1], got {}", self.target_noise),
+            ));
+        }
         match self.noise {
             NoiseKind::Gaussian { sigma } => {
                 if !(finite("noise.sigma", sigma)? >= 0.0 && sigma <= 2.0) {

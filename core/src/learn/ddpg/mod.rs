@@ -56,6 +56,10 @@
 //! buffer, then makes [`DdpgConfig::updates_per_cycle`] minibatch updates
 //! of the critic (mean squared TD error) and the actor (`−Q(s, π(s))` plus
 //! an L2 penalty on its actions), and soft-updates the target networks.
+//! Two of TD3's changes to the critic (Fujimoto et al. 2018) can be
+//! switched on: twin critics whose smaller target value is the target
+//! ([`DdpgConfig::twin_critics`]) and noise on the target action
+//! ([`DdpgConfig::target_noise`]).
 //! After each epoch a greedy test on fresh starts measures success. Every
 //! episode's randomness comes from a seed drawn, in order, from the
 //! trainer's RNG before the episodes run, so a run is the same for a seed
@@ -69,7 +73,8 @@
 //! evaluation reaches `targets.stop_success` (0.9 by default,
 //! [`DdpgTrainer::default_targets`]). Before the trigger, a screen runs
 //! every [`DdpgConfig::screen_every`] epochs. A run stopped by its cap
-//! keeps the actor that did best on a held-out evaluation.
+//! compares its [`FINALISTS`] best held-out actors on fresh starts and
+//! keeps the best of them ([`DdpgTrainer::choose_among_finalists`]).
 //!
 //! **Checkpoints** ([`DdpgTrainer::save_checkpoint`],
 //! [`DdpgTrainer::resume`]) hold the whole state, the HER buffer included,
@@ -92,10 +97,10 @@ mod model;
 mod train;
 
 pub use checkpoint::{DDPG_CHECKPOINT_FORMAT, DDPG_CHECKPOINT_VERSION};
-pub use config::{DdpgConfig, NoiseKind};
+pub use config::{DdpgConfig, NoiseKind, TARGET_NOISE_CLIP};
 pub use her::{Batch, HerBuffer, HerEpisode};
 pub use model::{ActorMeta, DDPG_MODEL_FORMAT, DDPG_MODEL_VERSION, DdpgModelFile, DdpgPolicy, OBSERVATION};
-pub use train::{DdpgEpochMetrics, DdpgMetrics, DdpgProgress, DdpgTrainer, parallel_map};
+pub use train::{ChosenActor, DdpgEpochMetrics, DdpgMetrics, DdpgProgress, DdpgTrainer, FINALISTS, parallel_map};
 
 use super::{EvalRecord, LearnError, LoopPlan};
 use crate::executor::{Episode, Executor};
@@ -165,6 +170,12 @@ pub fn train_ddpg<E: From<LearnError>>(
         };
         on_epoch(trainer, &m)?;
     }
+    if !fixed {
+        match trainer.choose_among_finalists(trainer.targets().eval_episodes) {
+            Err(LearnError::Cancelled) => return Ok(None),
+            r => r?,
+        }
+    }
     let final_eval = if plan.eval_episodes > 0 {
         match trainer.final_evaluation(plan.eval_episodes, plan.eval_seed) {
             Err(LearnError::Cancelled) => return Ok(None),
@@ -180,9 +191,14 @@ pub fn train_ddpg<E: From<LearnError>>(
     } else if let Some(epoch) = trainer.progress().targets_met_epoch {
         format!("met the targets at epoch {epoch}")
     } else {
-        let best = match trainer.progress().best_success {
-            Some(s) => format!("; the model is the actor of epoch {kept}, the best on a held-out evaluation ({s:.3})"),
-            None => "; no held-out evaluation ran (the greedy test never reached the trigger), so the model is the last actor"
+        let best = match (trainer.progress().chosen, trainer.progress().best_success) {
+            (Some(c), _) => format!(
+                "; the model is the actor of epoch {kept}, the best of the {} best-screened actors on {} fresh starts \
+                 ({:.3}; its screen {:.3})",
+                c.finalists, c.episodes, c.success, c.screen
+            ),
+            (None, Some(s)) => format!("; the model is the actor of epoch {kept}, the best on a held-out evaluation ({s:.3})"),
+            (None, None) => "; no held-out evaluation ran (the greedy test never reached the trigger), so the model is the last actor"
                 .to_string(),
         };
         format!(

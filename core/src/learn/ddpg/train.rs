@@ -10,7 +10,7 @@ use super::super::{LearnError, Targets, bad};
 use super::env::{self, ACTIONS, Actor, HerStep, OBS};
 use super::her::{HerBuffer, HerEpisode};
 use super::model::{DdpgModelFile, DdpgPolicy};
-use super::{DdpgConfig, NoiseKind};
+use super::{DdpgConfig, NoiseKind, TARGET_NOISE_CLIP};
 use crate::eval::{self, EvalConfig};
 use crate::executor::{Episode, ExecConfig, Executor};
 use crate::geometry::Pose;
@@ -79,6 +79,36 @@ pub struct DdpgProgress {
     /// run stopped at its cap keeps.
     pub best_epoch: Option<usize>,
     pub best_success: Option<f64>,
+    /// A run stopped at its cap: the finalist chosen on fresh starts
+    /// ([`DdpgTrainer::choose_among_finalists`]), its epoch and its success
+    /// there, and how many finalists were compared.
+    #[serde(default)]
+    pub chosen: Option<ChosenActor>,
+}
+
+/// The finalist a run stopped at its cap keeps.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ChosenActor {
+    pub epoch: usize,
+    /// Its success on the fresh starts.
+    pub success: f64,
+    /// Its best held-out screen.
+    pub screen: f64,
+    pub finalists: usize,
+    pub episodes: usize,
+    pub seed: u64,
+}
+
+/// How many of the best-screened actors a run keeps as finalists.
+pub const FINALISTS: usize = 5;
+
+/// One of the actors a run stopped at its cap chooses among.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct Finalist {
+    pub(super) epoch: usize,
+    /// Its held-out success (screen or full evaluation).
+    pub(super) screen: f64,
+    pub(super) actor: Mlp,
 }
 
 /// What a DDPG-HER model file records about training.
@@ -224,6 +254,30 @@ pub(crate) fn simulate(
     Ok((episode, her))
 }
 
+/// TD3's second critic ([`DdpgConfig::twin_critics`]): its online
+/// network, its Adam state and its target network.
+pub(super) struct Twin {
+    pub(super) net: Option<QNet>,
+    pub(super) opt: ModuleOptimizer,
+    pub(super) target: Mlp,
+    pub(super) target_net: QNet,
+}
+
+/// The critic's regression target of one sampled transition: its
+/// discounted return `reward` plus `discount` times the target critics'
+/// value of the bootstrap state (the smaller of the two with twin
+/// critics), or of failing for ever (`floor` = `−1 / (1 − γ)`) when the
+/// transition left the table; clipped to `[floor, 0]`, the values a
+/// −1/0 reward can have.
+pub(super) fn td_target(reward: f32, discount: f32, terminal: bool, q: f32, twin_q: Option<f32>, floor: f32) -> f32 {
+    let after = if terminal {
+        floor
+    } else {
+        twin_q.map_or(q, |q2| q.min(q2))
+    };
+    (reward + discount * after).clamp(floor, 0.0)
+}
+
 /// Trains a DDPG-HER actor and critic for one object.
 pub struct DdpgTrainer {
     pub(super) exec: Executor,
@@ -242,7 +296,12 @@ pub struct DdpgTrainer {
     pub(super) critic_target: Mlp,
     pub(super) actor_target_net: QNet,
     pub(super) critic_target_net: QNet,
+    /// The second critic, with `twin_critics`.
+    pub(super) twin: Option<Twin>,
     pub(super) best: Option<Mlp>,
+    /// The [`FINALISTS`] best held-out actors so far, best first (ties:
+    /// the later epoch first).
+    pub(super) finalists: Vec<Finalist>,
     pub(super) buffer: HerBuffer,
     pub(super) rng: ChaCha8Rng,
     pub(super) epoch: usize,
@@ -256,11 +315,18 @@ pub struct DdpgTrainer {
 
 impl DdpgTrainer {
     /// The default targets of DDPG-HER training: the issue's 0.9 on
-    /// held-out starts (the DQN's are 0.95 and 0.975), the same counts.
+    /// held-out starts (the DQN's are 0.95 and 0.975), the same counts,
+    /// and a cap of 1 200 epochs (the DQN's: 200). With the default
+    /// configuration T met these targets at epoch 689 and L at 762, and
+    /// 200 epochs reach a held-out success of about 0.1 at most; an epoch takes
+    /// about 2.5 s, so a train task with no epoch count ends within about
+    /// an hour, met or capped (BENCHMARKS.md, "DDPG-HER: the network's
+    /// size").
     pub fn default_targets() -> Targets {
         Targets {
             eval_success: 0.9,
             stop_success: 0.9,
+            max_epochs: 1200,
             ..Targets::default()
         }
     }
@@ -289,6 +355,16 @@ impl DdpgTrainer {
         let critic = Mlp::init(&sizes(OBS + ACTIONS, 1), &mut rng);
         let device = Device::flex().autodiff();
         let plain = Device::flex();
+        // Drawn after the first two, so a run without it is unchanged.
+        let twin = config.twin_critics.then(|| {
+            let c = Mlp::init(&sizes(OBS + ACTIONS, 1), &mut rng);
+            Twin {
+                net: Some(c.to_burn(&device)),
+                opt: adam(),
+                target_net: c.to_burn(&plain),
+                target: c,
+            }
+        });
         Ok(DdpgTrainer {
             actor: Some(actor.to_burn(&device)),
             critic: Some(critic.to_burn(&device)),
@@ -299,7 +375,9 @@ impl DdpgTrainer {
             acting: actor.clone(),
             actor_target: actor,
             critic_target: critic,
+            twin,
             best: None,
+            finalists: Vec::new(),
             buffer: HerBuffer::new(config.replay_capacity),
             exec,
             config,
@@ -373,8 +451,9 @@ impl DdpgTrainer {
         DdpgPolicy::from_parts(self.acting.clone(), self.config.clone())
     }
 
-    /// One gradient update of the critic, then of the actor; returns the
-    /// critic loss, the actor loss and the mean Q(s, π(s)).
+    /// One gradient update of the critic (both, with twin critics), then
+    /// of the actor; returns the critic loss (the mean of the two), the
+    /// actor loss and the mean Q(s, π(s)).
     fn update(&mut self) -> Result<(f32, f32, f32), LearnError> {
         let n = self.config.batch_size;
         let scene = env::Scene::simulated(&self.exec);
@@ -393,31 +472,51 @@ impl DdpgTrainer {
         let gamma = self.config.gamma as f32;
         let floor = -1.0 / (1.0 - gamma);
         // y = r + γ Q⁻(s′, π⁻(s′)) (with n-step returns, the discounted
-        // sum of the rewards and γ^m), clipped to the values a −1/0
-        // reward can have; a step off the table is worth failing for ever
-        // from there.
+        // sum of the rewards and γ^m; `td_target`).
         let next = Tensor::<2>::from_data(TensorData::new(b.next_obs, [n, OBS]), &self.plain);
-        let a_next = self.actor_target_net.forward(next.clone()).tanh();
-        let q_next = to_vec(
-            self.critic_target_net
-                .forward(Tensor::cat(vec![next, a_next], 1))
-                .into_data(),
-        )?;
+        let mut a_next = self.actor_target_net.forward(next.clone()).tanh();
+        if self.config.target_noise > 0.0 {
+            // TD3's smoothing: the target critics value a neighbourhood
+            // of the target action, not a sharp peak of their own.
+            let sigma = self.config.target_noise;
+            let noisy: Vec<f32> = to_vec(a_next.into_data())?
+                .into_iter()
+                .map(|a| {
+                    let z: f64 = StandardNormal.sample(&mut self.rng);
+                    (a as f64 + (sigma * z).clamp(-TARGET_NOISE_CLIP, TARGET_NOISE_CLIP)).clamp(-1.0, 1.0) as f32
+                })
+                .collect();
+            a_next = Tensor::<2>::from_data(TensorData::new(noisy, [n, ACTIONS]), &self.plain);
+        }
+        let next_sa = Tensor::cat(vec![next, a_next], 1);
+        let q_next = to_vec(self.critic_target_net.forward(next_sa.clone()).into_data())?;
+        let twin_next = match &self.twin {
+            Some(t) => Some(to_vec(t.target_net.forward(next_sa).into_data())?),
+            None => None,
+        };
         let y: Vec<f32> = (0..n)
             .map(|i| {
-                let after = if b.terminal[i] { floor } else { q_next[i] };
-                (b.rewards[i] + b.discounts[i] * after).clamp(floor, 0.0)
+                let twin_q = twin_next.as_ref().map(|q| q[i]);
+                td_target(b.rewards[i], b.discounts[i], b.terminal[i], q_next[i], twin_q, floor)
             })
             .collect();
         let obs = Tensor::<2>::from_data(TensorData::new(b.obs, [n, OBS]), &self.device);
         let actions = Tensor::<2>::from_data(TensorData::new(b.actions, [n, ACTIONS]), &self.device);
         let y = Tensor::<2>::from_data(TensorData::new(y, [n, 1]), &self.device);
+        let sa = Tensor::cat(vec![obs.clone(), actions], 1);
         let critic = self.critic.take().expect("critic present");
-        let q = critic.forward(Tensor::cat(vec![obs.clone(), actions], 1));
-        let critic_loss = (q - y).square().mean();
-        let critic_value = critic_loss.clone().detach().into_scalar::<f32>();
+        let q = critic.forward(sa.clone());
+        let critic_loss = (q - y.clone()).square().mean();
+        let mut critic_value = critic_loss.clone().detach().into_scalar::<f32>();
         let grads = GradientsParams::from_grads(critic_loss.backward(), &critic);
         let critic = self.critic_opt.step(self.config.critic_lr, critic, grads);
+        if let Some(t) = self.twin.as_mut() {
+            let twin = t.net.take().expect("twin critic present");
+            let loss = (twin.forward(sa) - y).square().mean();
+            critic_value = (critic_value + loss.clone().detach().into_scalar::<f32>()) / 2.0;
+            let grads = GradientsParams::from_grads(loss.backward(), &twin);
+            t.net = Some(t.opt.step(self.config.critic_lr, twin, grads));
+        }
         // The actor ascends Q(s, π(s)) with an L2 penalty on its actions;
         // only its own parameters step.
         let actor = self.actor.take().expect("actor present");
@@ -449,6 +548,11 @@ impl DdpgTrainer {
         self.critic_target.blend(&critic, tau)?;
         self.actor_target_net = self.actor_target.to_burn(&self.plain);
         self.critic_target_net = self.critic_target.to_burn(&self.plain);
+        if let Some(t) = self.twin.as_mut() {
+            let twin = Mlp::from_burn(t.net.as_ref().expect("twin critic present"))?;
+            t.target.blend(&twin, tau)?;
+            t.target_net = t.target.to_burn(&self.plain);
+        }
         self.acting = actor;
         Ok(())
     }
@@ -599,6 +703,78 @@ impl DdpgTrainer {
             self.progress.best_epoch = Some(self.epoch);
             self.best = Some(self.acting.clone());
         }
+        // The finalists: an epoch whose full evaluation ran has its
+        // screen's rate too, and keeps the better of the two once.
+        self.finalists
+            .retain(|f| f.epoch != self.epoch || f.screen > e.success_rate);
+        if self.finalists.iter().any(|f| f.epoch == self.epoch) {
+            return;
+        }
+        let at = self.finalists.partition_point(|f| f.screen > e.success_rate);
+        if at < FINALISTS {
+            self.finalists.insert(
+                at,
+                Finalist {
+                    epoch: self.epoch,
+                    screen: e.success_rate,
+                    actor: self.acting.clone(),
+                },
+            );
+            self.finalists.truncate(FINALISTS);
+        }
+    }
+
+    /// For a run stopped at its cap: evaluates each finalist (the
+    /// [`FINALISTS`] best held-out actors) on `episodes` fresh starts
+    /// (seed `seed + 3 · eval_seed_offset`, which neither the screens, the
+    /// full evaluations nor the final one use) and keeps the best (ties:
+    /// the better-screened). Why: the screens reuse the same 30 starts,
+    /// so over hundreds of them the best is largely luck on those starts
+    /// (on T, 2 400 epochs, the best screen, 0.933, was an actor whose
+    /// full evaluation had already failed 13 of its first 32 starts;
+    /// BENCHMARKS.md, "DDPG-HER: the network's size"). Does nothing when
+    /// the targets were met or there are no finalists.
+    pub fn choose_among_finalists(&mut self, episodes: usize) -> Result<(), LearnError> {
+        if self.targets_met() || self.finalists.is_empty() || episodes == 0 {
+            return Ok(());
+        }
+        let seed = self.seed.wrapping_add(self.targets.eval_seed_offset.wrapping_mul(3));
+        let config = EvalConfig {
+            episodes,
+            seed,
+            goal: self.goal(),
+            start_margin: self.config.start_margin,
+        };
+        let starts = eval::starts(&self.exec, &config)?;
+        let mut chosen: Option<(usize, f64)> = None;
+        for (i, f) in self.finalists.iter().enumerate() {
+            self.check_cancel()?;
+            let done = parallel_map(&starts, self.config.rollout_threads, |&(start, s)| {
+                simulate(&self.exec, &self.config, &f.actor, start, config.goal, s, false).map(|(e, _)| e.success)
+            });
+            let mut ok = 0usize;
+            for r in done {
+                ok += r? as usize;
+            }
+            let rate = ok as f64 / episodes as f64;
+            if chosen.is_none_or(|(_, best)| rate > best) {
+                chosen = Some((i, rate));
+            }
+        }
+        if let Some((i, rate)) = chosen {
+            let f = &self.finalists[i];
+            self.best = Some(f.actor.clone());
+            self.progress.best_epoch = Some(f.epoch);
+            self.progress.chosen = Some(ChosenActor {
+                epoch: f.epoch,
+                success: rate,
+                screen: f.screen,
+                finalists: self.finalists.len(),
+                episodes,
+                seed,
+            });
+        }
+        Ok(())
     }
 
     /// Greedy evaluation of the current actor on `eval::starts` with
@@ -712,5 +888,27 @@ impl DdpgTrainer {
             self.training_metrics(final_eval),
             &actor,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::td_target;
+
+    #[test]
+    fn the_target_takes_the_smaller_critic_bootstraps_unless_terminal_and_is_clipped() {
+        let floor = -50.0;
+        // One critic: r + γ^m Q⁻.
+        assert_eq!(td_target(-1.0, 0.5, false, -4.0, None, floor), -3.0);
+        // Twin critics: the smaller (more pessimistic) value, whichever
+        // network holds it.
+        assert_eq!(td_target(-1.0, 0.5, false, -4.0, Some(-10.0), floor), -6.0);
+        assert_eq!(td_target(-1.0, 0.5, false, -10.0, Some(-4.0), floor), -6.0);
+        // Off the table: failing for ever, whatever the critics say.
+        assert_eq!(td_target(-1.0, 0.5, true, 0.0, Some(0.0), floor), -26.0);
+        // Clipped to [floor, 0]: an optimistic critic cannot promise more
+        // than 0, a diverged one not less than the floor.
+        assert_eq!(td_target(0.0, 0.9, false, 3.0, None, floor), 0.0);
+        assert_eq!(td_target(-1.0, 0.9, false, -500.0, Some(-400.0), floor), floor);
     }
 }
