@@ -49,7 +49,8 @@ pub struct ReproArgs {
     /// Epochs of each SP-MPC and SP-PP run [default: 20; 8 with --quick].
     #[arg(long = "dqn-epochs")]
     dqn_epochs: Option<usize>,
-    /// Epochs of each DDPG-HER run [default: 100; 40 with --quick].
+    /// Epochs of each DDPG-HER run [default: 100; 20 with --quick, so that
+    /// the quick run stays within 10 minutes with the 256-256 networks].
     #[arg(long = "ddpg-epochs")]
     ddpg_epochs: Option<usize>,
     /// Greedy evaluation episodes after every epoch, the curves' y
@@ -116,7 +117,7 @@ impl Plan {
                     .collect()
             }),
             dqn_epochs: a.dqn_epochs.unwrap_or(if q { 8 } else { 20 }),
-            ddpg_epochs: a.ddpg_epochs.unwrap_or(if q { 40 } else { 100 }),
+            ddpg_epochs: a.ddpg_epochs.unwrap_or(if q { 20 } else { 100 }),
             curve_episodes: a.curve_episodes.unwrap_or(if q { 20 } else { 30 }),
             curve_seed: 424_242,
             threads: 2,
