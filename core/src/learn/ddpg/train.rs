@@ -278,6 +278,15 @@ pub(super) fn td_target(reward: f32, discount: f32, terminal: bool, q: f32, twin
     (reward + discount * after).clamp(floor, 0.0)
 }
 
+/// One Adam step of a critic towards the targets `y` (mean squared
+/// error of its value of `sa`); the stepped critic and the loss.
+fn regress(critic: QNet, opt: &mut ModuleOptimizer, lr: f64, sa: Tensor<2>, y: Tensor<2>) -> (QNet, f32) {
+    let loss = (critic.forward(sa) - y).square().mean();
+    let value = loss.clone().detach().into_scalar::<f32>();
+    let grads = GradientsParams::from_grads(loss.backward(), &critic);
+    (opt.step(lr, critic, grads), value)
+}
+
 /// Trains a DDPG-HER actor and critic for one object.
 pub struct DdpgTrainer {
     pub(super) exec: Executor,
@@ -504,18 +513,14 @@ impl DdpgTrainer {
         let actions = Tensor::<2>::from_data(TensorData::new(b.actions, [n, ACTIONS]), &self.device);
         let y = Tensor::<2>::from_data(TensorData::new(y, [n, 1]), &self.device);
         let sa = Tensor::cat(vec![obs.clone(), actions], 1);
+        let lr = self.config.critic_lr;
         let critic = self.critic.take().expect("critic present");
-        let q = critic.forward(sa.clone());
-        let critic_loss = (q - y.clone()).square().mean();
-        let mut critic_value = critic_loss.clone().detach().into_scalar::<f32>();
-        let grads = GradientsParams::from_grads(critic_loss.backward(), &critic);
-        let critic = self.critic_opt.step(self.config.critic_lr, critic, grads);
+        let (critic, mut critic_value) = regress(critic, &mut self.critic_opt, lr, sa.clone(), y.clone());
         if let Some(t) = self.twin.as_mut() {
             let twin = t.net.take().expect("twin critic present");
-            let loss = (twin.forward(sa) - y).square().mean();
-            critic_value = (critic_value + loss.clone().detach().into_scalar::<f32>()) / 2.0;
-            let grads = GradientsParams::from_grads(loss.backward(), &twin);
-            t.net = Some(t.opt.step(self.config.critic_lr, twin, grads));
+            let (twin, loss) = regress(twin, &mut t.opt, lr, sa, y);
+            t.net = Some(twin);
+            critic_value = (critic_value + loss) / 2.0;
         }
         // The actor ascends Q(s, π(s)) with an L2 penalty on its actions;
         // only its own parameters step.
@@ -705,10 +710,11 @@ impl DdpgTrainer {
         }
         // The finalists: an epoch whose full evaluation ran has its
         // screen's rate too, and keeps the better of the two once.
-        self.finalists
-            .retain(|f| f.epoch != self.epoch || f.screen > e.success_rate);
-        if self.finalists.iter().any(|f| f.epoch == self.epoch) {
-            return;
+        if let Some(i) = self.finalists.iter().position(|f| f.epoch == self.epoch) {
+            if self.finalists[i].screen > e.success_rate {
+                return;
+            }
+            self.finalists.remove(i);
         }
         let at = self.finalists.partition_point(|f| f.screen > e.success_rate);
         if at < FINALISTS {
@@ -739,23 +745,15 @@ impl DdpgTrainer {
             return Ok(());
         }
         let seed = self.seed.wrapping_add(self.targets.eval_seed_offset.wrapping_mul(3));
-        let config = EvalConfig {
-            episodes,
-            seed,
-            goal: self.goal(),
-            start_margin: self.config.start_margin,
-        };
-        let starts = eval::starts(&self.exec, &config)?;
+        let starts = self.held_out_starts(episodes, seed)?;
         let mut chosen: Option<(usize, f64)> = None;
         for (i, f) in self.finalists.iter().enumerate() {
             self.check_cancel()?;
-            let done = parallel_map(&starts, self.config.rollout_threads, |&(start, s)| {
-                simulate(&self.exec, &self.config, &f.actor, start, config.goal, s, false).map(|(e, _)| e.success)
-            });
-            let mut ok = 0usize;
-            for r in done {
-                ok += r? as usize;
-            }
+            let ok = self
+                .greedy_episodes(&f.actor, &starts)?
+                .iter()
+                .filter(|e| e.success)
+                .count();
             let rate = ok as f64 / episodes as f64;
             if chosen.is_none_or(|(_, best)| rate > best) {
                 chosen = Some((i, rate));
@@ -777,6 +775,29 @@ impl DdpgTrainer {
         Ok(())
     }
 
+    /// The starts and simulator seeds of a held-out evaluation with `seed`
+    /// (`eval::starts`, with this run's goal and start margin).
+    fn held_out_starts(&self, episodes: usize, seed: u64) -> Result<Vec<(Pose, u64)>, LearnError> {
+        let config = EvalConfig {
+            episodes,
+            seed,
+            goal: self.goal(),
+            start_margin: self.config.start_margin,
+        };
+        Ok(eval::starts(&self.exec, &config)?)
+    }
+
+    /// Greedy episodes of `actor` from `starts`, on the rollout threads, in
+    /// the starts' order.
+    fn greedy_episodes(&self, actor: &Mlp, starts: &[(Pose, u64)]) -> Result<Vec<Episode>, LearnError> {
+        let goal = self.goal();
+        parallel_map(starts, self.config.rollout_threads, |&(start, s)| {
+            simulate(&self.exec, &self.config, actor, start, goal, s, false).map(|(e, _)| e)
+        })
+        .into_iter()
+        .collect()
+    }
+
     /// Greedy evaluation of the current actor on `eval::starts` with
     /// `seed` (the DQN's held-out starts for the same seed), stopping once
     /// failures exceed `max_failures`.
@@ -786,22 +807,12 @@ impl DdpgTrainer {
         seed: u64,
         max_failures: Option<usize>,
     ) -> Result<PolicyEval, LearnError> {
-        let config = EvalConfig {
-            episodes,
-            seed,
-            goal: self.goal(),
-            start_margin: self.config.start_margin,
-        };
-        let starts = eval::starts(&self.exec, &config)?;
+        let starts = self.held_out_starts(episodes, seed)?;
         let (mut run, mut ok, mut failures, mut steps, mut aborted) = (0, 0, 0, 0, false);
         // In chunks of the thread count, so an early stop wastes little.
         for chunk in starts.chunks(self.config.rollout_threads.max(1)) {
             self.check_cancel()?;
-            let done = parallel_map(chunk, self.config.rollout_threads, |&(start, s)| {
-                simulate(&self.exec, &self.config, &self.acting, start, config.goal, s, false)
-            });
-            for r in done {
-                let (e, _) = r?;
+            for e in self.greedy_episodes(&self.acting, chunk)? {
                 run += 1;
                 steps += e.control_steps;
                 if e.success {
@@ -845,21 +856,14 @@ impl DdpgTrainer {
     /// model this run keeps.
     pub fn final_evaluation(&self, episodes: usize, seed: u64) -> Result<EvalRecord, LearnError> {
         let (actor, _) = self.kept();
-        let config = EvalConfig {
-            episodes,
-            seed,
-            goal: self.goal(),
-            start_margin: self.config.start_margin,
-        };
-        let starts = eval::starts(&self.exec, &config)?;
+        let starts = self.held_out_starts(episodes, seed)?;
         self.check_cancel()?;
-        let done = parallel_map(&starts, self.config.rollout_threads, |&(start, s)| {
-            simulate(&self.exec, &self.config, &actor, start, config.goal, s, false).map(|(e, _)| e)
-        });
-        let mut out = Vec::with_capacity(starts.len());
-        for (r, &(start, s)) in done.into_iter().zip(&starts) {
-            out.push(eval::EvalEpisode::of(start, s, &r?));
-        }
+        let out: Vec<_> = self
+            .greedy_episodes(&actor, &starts)?
+            .iter()
+            .zip(&starts)
+            .map(|(e, &(start, s))| eval::EvalEpisode::of(start, s, e))
+            .collect();
         Ok(EvalRecord::of(seed, &eval::summarise(&out)))
     }
 
