@@ -555,6 +555,33 @@ fn repro_writes_the_report_and_resumes_finished_runs() {
     assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
     assert_eq!(std::fs::read(out.join("fig8/runs/T-ddpg-her-s1.json")).unwrap(), run);
     assert_eq!(std::fs::read_to_string(out.join("fig8/curves.csv")).unwrap(), csv);
+    // A DDPG-HER model trained elsewhere runs Fig. 10's cases beside the
+    // curve run's, in rows of its own.
+    let ddpg = out.join("models/T-ddpg-her-s1.json");
+    let given = format!("T={}", ddpg.display());
+    let with = |flag: &str| {
+        let mut a = args.to_vec();
+        a.extend(["--ddpg-model", flag]);
+        switchpush(&a)
+    };
+    let g = with(&given);
+    assert!(g.status.success(), "{}", String::from_utf8_lossy(&g.stderr));
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    // Both the curve run's own cases and the given model's.
+    for case in ["position", "angle", "combined"] {
+        for label in ["DDPG-HER", "DDPG-HER (given model)"] {
+            let row = format!("| T | {case} | {label} |");
+            assert_eq!(report.matches(&row).count(), 1, "{row}: {report}");
+        }
+    }
+    assert!(report.contains(&format!("T: `{}`", ddpg.display())), "{report}");
+    assert!(out.join("fig10/T-ddpg-her-given-angle.svg").is_file());
+    // Bad values name the flag: no `=`, an object outside the plan, a
+    // model that is not DDPG-HER's.
+    assert_one_line_error(&with("T"), "--ddpg-model");
+    assert_one_line_error(&with(&format!("L={}", ddpg.display())), "--ddpg-model");
+    let dqn = out.join("models/T-sp-mpc-s1.json");
+    assert_one_line_error(&with(&format!("T={}", dqn.display())), "--ddpg-model");
     // Another plan in the same directory is refused, naming --out.
     let mut other = args.to_vec();
     let last = other.len() - 1;

@@ -3,13 +3,16 @@
 //! combined (−0.1, 0.1, −3π/4), each pushed to the origin by the model of
 //! the plan's first seed (trained by Fig. 8's run, or now if missing). One
 //! simulated episode each (simulator seed 0, noiseless as in training),
-//! drawn and tabulated.
+//! drawn and tabulated. A DDPG-HER model given with `--ddpg-model` (one
+//! trained to its targets, which a curve run's few epochs are not) runs
+//! the same cases beside them; those are not cached, three episodes being
+//! cheaper than a stale result.
 
 use super::fig8::{self, RunRecord, exec_for};
-use super::{Method, Plan, read_json, write_json, write_text};
+use super::{GivenModel, Method, Plan, read_json, write_json, write_text};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use switchpush_core::executor::{EpisodeEnd, Executor};
 use switchpush_core::learn::QPolicy;
 use switchpush_core::learn::ddpg::{self, DdpgPolicy};
@@ -43,30 +46,75 @@ pub struct CaseRecord {
     pub final_error: [f64; 2],
     /// The drawing, relative to the output directory.
     pub drawing: String,
+    /// The `--ddpg-model` file the case ran, if not the curve run's model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<String>,
 }
 
-fn one(dir: &Path, run: &RunRecord, case: &str, start: [f64; 3]) -> Result<CaseRecord> {
-    let object = Object::builtin(&run.object)?;
-    let exec = Executor::new(object.clone(), exec_for(run.method))?;
-    let model = dir.join(&run.model);
+impl CaseRecord {
+    /// The method's label, marked when the model was given.
+    pub fn label(&self) -> String {
+        match self.model {
+            Some(_) => format!("{} (given model)", self.method.label()),
+            None => self.method.label().to_string(),
+        }
+    }
+}
+
+/// Which model a case runs: a curve run's or a given one.
+struct Source<'a> {
+    object: &'a str,
+    method: Method,
+    model: PathBuf,
+    /// The drawings' name stem.
+    stem: String,
+    given: Option<String>,
+}
+
+impl<'a> Source<'a> {
+    fn of_run(dir: &Path, run: &'a RunRecord) -> Source<'a> {
+        Source {
+            object: &run.object,
+            method: run.method,
+            model: dir.join(&run.model),
+            stem: format!("{}-{}", run.object, run.method.key()),
+            given: None,
+        }
+    }
+
+    fn of_given(g: &'a GivenModel) -> Source<'a> {
+        Source {
+            object: &g.object,
+            method: Method::DdpgHer,
+            model: g.path.clone(),
+            stem: format!("{}-ddpg-her-given", g.object),
+            given: Some(g.path.display().to_string()),
+        }
+    }
+}
+
+fn one(dir: &Path, src: &Source, case: &str, start: [f64; 3]) -> Result<CaseRecord> {
+    let object = Object::builtin(src.object)?;
+    let exec = Executor::new(object.clone(), exec_for(src.method))?;
+    let model = &src.model;
     let (from, to) = (Pose::new(start[0], start[1], start[2]), Pose::default());
-    let episode = match run.method {
+    let episode = match src.method {
         Method::DdpgHer => {
-            let policy = DdpgPolicy::load(&model, &object)?;
+            let policy = DdpgPolicy::load(model, &object)?;
             ddpg::simulate_episode(&exec, &policy, from, to, 0, true)?
         }
         _ => {
-            let mut policy = QPolicy::load(&model, &object)?;
+            let mut policy = QPolicy::load(model, &object)?;
             exec.run_episode(from, to, &mut policy, 0)?
         }
     };
-    let drawing = format!("fig10/{}-{}-{case}.svg", run.object, run.method.key());
+    let drawing = format!("fig10/{}-{case}.svg", src.stem);
     if !episode.trajectory.is_empty() {
         write_text(&dir.join(&drawing), &switchpush_viz::episode_svg(&object, &episode)?)?;
     }
     Ok(CaseRecord {
-        object: run.object.clone(),
-        method: run.method,
+        object: src.object.to_string(),
+        method: src.method,
         case: case.to_string(),
         start,
         success: episode.success,
@@ -79,12 +127,21 @@ fn one(dir: &Path, run: &RunRecord, case: &str, start: [f64; 3]) -> Result<CaseR
         switches: episode.switches,
         final_error: episode.final_error,
         drawing,
+        model: src.given.clone(),
     })
 }
 
-pub fn run(plan: &Plan, dir: &Path) -> Result<Vec<CaseRecord>> {
+/// The three cases from one source.
+fn cases_of(dir: &Path, src: &Source) -> Result<Vec<CaseRecord>> {
+    CASES
+        .iter()
+        .map(|(case, start)| one(dir, src, case, *start).with_context(|| format!("fig10 {} {case}", src.stem)))
+        .collect()
+}
+
+pub fn run(plan: &Plan, dir: &Path, given: &[GivenModel]) -> Result<Vec<CaseRecord>> {
     let seed = plan.seeds[0];
-    let pb = fig8::bar((plan.objects.len() * Method::ALL.len()) as u64);
+    let pb = fig8::bar((plan.objects.len() * Method::ALL.len() + given.len()) as u64);
     let mut out = Vec::new();
     for object in &plan.objects {
         for &method in &Method::ALL {
@@ -97,15 +154,17 @@ pub fn run(plan: &Plan, dir: &Path) -> Result<Vec<CaseRecord>> {
                     let hidden = indicatif::ProgressBar::hidden();
                     let run = fig8::train_run(plan, dir, object, method, seed, &hidden)
                         .with_context(|| format!("fig10: training {k}"))?;
-                    let c = CASES
-                        .iter()
-                        .map(|(case, start)| one(dir, &run, case, *start).with_context(|| format!("fig10 {k} {case}")))
-                        .collect::<Result<Vec<_>>>()?;
+                    let c = cases_of(dir, &Source::of_run(dir, &run)).with_context(|| format!("fig10 {k}"))?;
                     write_json(&path, &c)?;
                     c
                 }
             };
             out.extend(cases);
+            pb.inc(1);
+        }
+        if let Some(g) = given.iter().find(|g| &g.object == object) {
+            pb.set_message(format!("fig10 {object}, --ddpg-model {}", g.path.display()));
+            out.extend(cases_of(dir, &Source::of_given(g)).with_context(|| format!("--ddpg-model {object}"))?);
             pb.inc(1);
         }
     }
@@ -131,7 +190,7 @@ pub fn table(cases: &[CaseRecord]) -> String {
             "| {} | {} | {} | {} | {:.3} | {:.2} | {:.3} | {:.1} | {} | {:.1}, {:.1} |\n",
             c.object,
             c.case,
-            c.method.label(),
+            c.label(),
             if c.success {
                 "yes".to_string()
             } else {

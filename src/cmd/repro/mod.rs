@@ -58,6 +58,51 @@ pub struct ReproArgs {
     /// --quick].
     #[arg(long = "curve-episodes")]
     curve_episodes: Option<usize>,
+    /// A DDPG-HER model trained outside repro (`switchpush train --method
+    /// ddpg-her`, to its targets) for Fig. 10, as OBJECT=FILE; repeatable,
+    /// one per object. Its cases run beside those of the curve run's model
+    /// (which trains only the plan's epochs), and the report names the file.
+    #[arg(long = "ddpg-model", value_name = "OBJECT=FILE")]
+    ddpg_models: Vec<String>,
+}
+
+/// A DDPG-HER model given with `--ddpg-model`, checked against its object.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GivenModel {
+    pub object: String,
+    pub path: PathBuf,
+}
+
+impl GivenModel {
+    /// Parses and checks the `--ddpg-model` values against the plan's
+    /// objects: each names one of them once, and its file is a DDPG-HER
+    /// model of that object.
+    fn all(values: &[String], plan: &Plan) -> Result<Vec<GivenModel>> {
+        let mut out: Vec<GivenModel> = Vec::new();
+        for v in values {
+            let Some((object, file)) = v.split_once('=') else {
+                bail!("--ddpg-model {v}: expected OBJECT=FILE");
+            };
+            if !plan.objects.iter().any(|o| o == object) {
+                bail!(
+                    "--ddpg-model {v}: {object:?} is not one of the plan's objects ({})",
+                    plan.objects.join(", ")
+                );
+            }
+            if out.iter().any(|g| g.object == object) {
+                bail!("--ddpg-model {v}: a second model for {object}");
+            }
+            let path = PathBuf::from(file);
+            let obj = switchpush_core::Object::builtin(object).with_context(|| format!("--ddpg-model {v}"))?;
+            switchpush_core::learn::ddpg::DdpgPolicy::load(&path, &obj)
+                .map_err(|e| anyhow::anyhow!("--ddpg-model {v}: {e}"))?;
+            out.push(GivenModel {
+                object: object.to_string(),
+                path,
+            });
+        }
+        Ok(out)
+    }
 }
 
 /// The three methods compared.
@@ -204,6 +249,10 @@ pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<Option<T>>
 
 pub fn run(a: ReproArgs) -> Result<()> {
     let plan = Plan::of(&a)?;
+    let given = GivenModel::all(&a.ddpg_models, &plan)?;
+    if !given.is_empty() && a.figure == Figure::Fig8 {
+        bail!("--ddpg-model: only fig10 and all run the canonical cases");
+    }
     std::fs::create_dir_all(&a.out).with_context(|| format!("--out {}", a.out.display()))?;
     plan.check_dir(&a.out)?;
     let t0 = std::time::Instant::now();
@@ -212,7 +261,7 @@ pub fn run(a: ReproArgs) -> Result<()> {
         Figure::Fig10 => None,
     };
     let cases = match a.figure {
-        Figure::Fig10 | Figure::All => Some(fig10::run(&plan, &a.out)?),
+        Figure::Fig10 | Figure::All => Some(fig10::run(&plan, &a.out, &given)?),
         Figure::Fig8 => None,
     };
     if a.figure == Figure::All {

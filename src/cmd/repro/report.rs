@@ -50,10 +50,12 @@ fn ratio(sp: &Reach, dd: &Reach) -> String {
     }
 }
 
-fn case<'a>(cases: &'a [CaseRecord], object: &str, method: Method, name: &str) -> Option<&'a CaseRecord> {
+/// A case of the curve run's model (`given`: false) or of a
+/// `--ddpg-model` (true).
+fn case<'a>(cases: &'a [CaseRecord], object: &str, method: Method, name: &str, given: bool) -> Option<&'a CaseRecord> {
     cases
         .iter()
-        .find(|c| c.object == object && c.method == method && c.case == name)
+        .find(|c| c.object == object && c.method == method && c.case == name && c.model.is_some() == given)
 }
 
 pub fn write(plan: &Plan, dir: &Path, runs: &[RunRecord], cases: &[CaseRecord]) -> Result<PathBuf> {
@@ -157,24 +159,43 @@ pub fn write(plan: &Plan, dir: &Path, runs: &[RunRecord], cases: &[CaseRecord]) 
         s.push_str(&table(cases));
         let sp_ok = cases.iter().filter(|c| c.method == Method::SpMpc && c.success).count();
         let sp_n = cases.iter().filter(|c| c.method == Method::SpMpc).count();
-        let dd_fail: Vec<String> = cases
-            .iter()
-            .filter(|c| c.method == Method::DdpgHer && !c.success)
-            .map(|c| format!("{} {}", c.object, c.case))
-            .collect();
+        let failed = |given: bool| {
+            let f: Vec<String> = cases
+                .iter()
+                .filter(|c| c.method == Method::DdpgHer && c.model.is_some() == given && !c.success)
+                .map(|c| format!("{} {}", c.object, c.case))
+                .collect();
+            if f.is_empty() { "none".to_string() } else { f.join(", ") }
+        };
         writeln!(
             s,
             "\nSP-MPC succeeded on {sp_ok} of its {sp_n} cases. DDPG-HER failed on {}.\n",
-            if dd_fail.is_empty() {
-                "none".to_string()
-            } else {
-                dd_fail.join(", ")
-            }
+            failed(false)
         )?;
+        let mut given: Vec<(&str, &str)> = cases
+            .iter()
+            .filter_map(|c| c.model.as_deref().map(|m| (c.object.as_str(), m)))
+            .collect();
+        given.dedup();
+        if !given.is_empty() {
+            let n = cases.iter().filter(|c| c.model.is_some()).count();
+            let ok = cases.iter().filter(|c| c.model.is_some() && c.success).count();
+            writeln!(
+                s,
+                "DDPG-HER (given model) rows: models trained outside this run (`--ddpg-model`), {}. They \
+                 succeeded on {ok} of their {n} cases; failed on {}.\n",
+                given
+                    .iter()
+                    .map(|(o, m)| format!("{o}: `{m}`"))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                failed(true)
+            )?;
+        }
         writeln!(s, "### Beside the paper's numbers (Sec. 4.4)\n")?;
         writeln!(s, "| quantity | paper | here |\n|---|---|---|")?;
         let get = |o: &str, m: Method, c: &str, f: &dyn Fn(&CaseRecord) -> String| {
-            case(cases, o, m, c).map_or("not run".to_string(), f)
+            case(cases, o, m, c, false).map_or("not run".to_string(), f)
         };
         for (what, paper, o, m, c, f) in [
             (
@@ -227,6 +248,9 @@ pub fn write(plan: &Plan, dir: &Path, runs: &[RunRecord], cases: &[CaseRecord]) 
             ),
         ] {
             writeln!(s, "| {what} | {paper} | {} |", get(o, m, c, f))?;
+            if let Some(g) = case(cases, o, m, c, true) {
+                writeln!(s, "| {what} (given model) | {paper} | {} |", f(g))?;
+            }
         }
     }
     writeln!(s, "\n## Where this differs from the paper, and why\n")?;
@@ -245,6 +269,11 @@ settled-success test (`core::learn::ddpg`).
 training is minutes on two cores, so epochs are fewer and DDPG-HER's epoch is 10 cycles of 2 rollouts \
 (`DdpgConfig`; `train --method ddpg-her --preset paper` has baselines' 50 cycles of 24). Curves are therefore \
 compared in epochs *and* in seconds; the time ratio is the claim that carries over.
+- **DDPG-HER's curves are its start.** Its runs here train far fewer epochs than it needs: trained to its \
+stopping rule instead (`switchpush train --method ddpg-her`, the same defaults), it first reaches 0.9 on the \
+rule's held-out starts at epoch 689 on T and 762 on L, after 41 and 35 minutes (two runs sharing the two cores), \
+and from there levels off at about 0.85–0.91 on fresh starts (BENCHMARKS.md, \"DDPG-HER: the network's size\" \
+and \"DDPG-HER past its stopping rule\"). Where a ratio above is a bound, those times make it smaller still.
 - **DQN settings.** SP-MPC and SP-PP train with this project's defaults (Adam 1e-3, 64-64), not the paper's \
 Table 2 (SGD 1e-4, 10-10), which in this simulator does not learn within 100 epochs (BENCHMARKS.md, \"Training \
 to the targets\"); `train --preset paper` keeps the paper's.
@@ -277,6 +306,64 @@ mod tests {
             model: String::new(),
             model_epoch: 0,
         }
+    }
+
+    fn case_record(method: Method, success: bool, angle_path: f64, model: Option<&str>) -> CaseRecord {
+        CaseRecord {
+            object: "T".into(),
+            method,
+            case: "angle".into(),
+            start: [0.0, 0.0, -std::f64::consts::FRAC_PI_2],
+            success,
+            end: if success {
+                switchpush_core::executor::EpisodeEnd::Success
+            } else {
+                switchpush_core::executor::EpisodeEnd::DecisionLimit
+            },
+            path_length: 0.05,
+            angle_path,
+            pusher_travel: 0.5,
+            sim_time_s: 10.0,
+            decisions: 5,
+            switches: 1,
+            final_error: [0.001, 0.01],
+            drawing: String::new(),
+            model: model.map(String::from),
+        }
+    }
+
+    #[test]
+    fn a_given_model_gets_its_own_rows_and_leaves_the_curve_runs_failures_in_view() {
+        let cases = [
+            case_record(Method::SpMpc, true, 1.54, None),
+            case_record(Method::DdpgHer, false, 3.32, None),
+            case_record(Method::DdpgHer, true, 1.56, Some("/m/T.json")),
+        ];
+        let plan = Plan {
+            quick: false,
+            seeds: vec![1],
+            objects: vec!["T".into()],
+            dqn_epochs: 1,
+            ddpg_epochs: 1,
+            curve_episodes: 1,
+            curve_seed: 1,
+            threads: 1,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let report = std::fs::read_to_string(write(&plan, dir.path(), &[], &cases).unwrap()).unwrap();
+        for needle in [
+            "| T | angle | DDPG-HER | no (decision_limit) |",
+            "| T | angle | DDPG-HER (given model) | yes |",
+            "DDPG-HER failed on T angle.",
+            "(`--ddpg-model`), T: `/m/T.json`. They succeeded on 1 of their 1 cases; failed on none.",
+            "| T, angle case: rotation, DDPG-HER | 10.4 rad | 3.32 rad |",
+            "| T, angle case: rotation, DDPG-HER (given model) | 10.4 rad | 1.56 rad |",
+            "| T, angle case: rotation, SP-MPC | 1.56 rad | 1.54 rad |",
+        ] {
+            assert!(report.contains(needle), "the report lacks {needle:?}:\n{report}");
+        }
+        // No given rows where no model was given.
+        assert!(!report.contains("L, angle case: object moved, DDPG-HER (given model)"));
     }
 
     #[test]
