@@ -32,9 +32,21 @@ fn reach(runs: &[&RunRecord], level: f64) -> Reach {
     }
 }
 
+/// `x` to two significant digits, without an exponent (a release build
+/// trains SP-MPC to 0.9 in hundredths of a second, and its ratio to
+/// DDPG-HER's minutes is in the ten-thousandths: fixed decimals showed
+/// both as 0).
+fn sig(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return format!("{x}");
+    }
+    let decimals = (1 - x.abs().log10().floor() as i32).max(0) as usize;
+    format!("{x:.decimals$}")
+}
+
 fn show(r: &Reach) -> String {
     match (r.epochs, r.wall_s) {
-        (Some(e), Some(w)) => format!("{e:.1} epochs, {w:.1} s ({}/{} seeds)", r.reached, r.seeds),
+        (Some(e), Some(w)) => format!("{e:.1} epochs, {} s ({}/{} seeds)", sig(w), r.reached, r.seeds),
         _ => format!("not reached in {:.0} s (0/{} seeds)", r.longest_s, r.seeds),
     }
 }
@@ -43,8 +55,8 @@ fn show(r: &Reach) -> String {
 /// the level.
 fn ratio(sp: &Reach, dd: &Reach) -> String {
     match (sp.wall_s, dd.wall_s) {
-        (Some(a), Some(b)) if b > 0.0 => format!("{:.3}", a / b),
-        (Some(a), None) if dd.longest_s > 0.0 => format!("< {:.3} (DDPG-HER did not reach it)", a / dd.longest_s),
+        (Some(a), Some(b)) if b > 0.0 => sig(a / b),
+        (Some(a), None) if dd.longest_s > 0.0 => format!("< {} (DDPG-HER did not reach it)", sig(a / dd.longest_s)),
         (None, _) => "SP-MPC did not reach it".to_string(),
         _ => "-".to_string(),
     }
@@ -372,10 +384,27 @@ mod tests {
         let dd = run(Method::DdpgHer, &[(1, 10.0, 0.2), (2, 20.0, 0.76), (3, 40.0, 0.85)]);
         let (sa, da) = (reach(&[&sp], 0.75), reach(&[&dd], 0.75));
         assert_eq!((sa.wall_s, da.wall_s), (Some(4.0), Some(20.0)));
-        assert_eq!(ratio(&sa, &da), "0.200");
+        assert_eq!(ratio(&sa, &da), "0.20");
         let (sb, db) = (reach(&[&sp], 0.9), reach(&[&dd], 0.9));
         assert_eq!(db.reached, 0);
-        assert_eq!(ratio(&sb, &db), "< 0.150 (DDPG-HER did not reach it)");
+        assert_eq!(ratio(&sb, &db), "< 0.15 (DDPG-HER did not reach it)");
         assert!(show(&db).starts_with("not reached in 40 s"));
+        assert_eq!(show(&sb), "3.0 epochs, 6.0 s (1/1 seeds)");
+    }
+
+    #[test]
+    fn small_times_and_ratios_keep_two_significant_digits() {
+        let cases = [
+            (0.0428, "0.043"),
+            (0.00024119, "0.00024"),
+            (1.34, "1.3"),
+            (12.6, "13"),
+            (165.5, "166"),
+            (0.2, "0.20"),
+            (0.0, "0"),
+        ];
+        for (x, want) in cases {
+            assert_eq!(sig(x), want, "{x}");
+        }
     }
 }
