@@ -88,8 +88,11 @@
 //! [`Trainer::resume`] continue a run bit for bit (weights, optimizer state,
 //! replay buffer, RNG, counters, metrics).
 
+mod checkpoint;
 mod config;
 pub mod ddpg;
+mod held_out;
+mod metrics;
 mod model;
 mod net;
 mod replay;
@@ -97,14 +100,14 @@ pub mod reward;
 mod train;
 mod train_loop;
 
+pub use checkpoint::{CHECKPOINT_FORMAT, CHECKPOINT_VERSION};
 pub use config::{NetConfig, OptimConfig, OptimizerKind, PRESETS, Targets, TrainConfig};
+pub use held_out::{EvalRecord, PolicyEval};
+pub use metrics::{EpochMetrics, Progress, TrainingMetrics};
 pub use model::{MODEL_FORMAT, MODEL_VERSION, ModelFile, NetworkMeta, ObjectMeta, PushPointMeta, QPolicy};
 pub use net::Mlp;
 pub use replay::{ReplayBuffer, Transition};
-pub use train::{
-    CHECKPOINT_FORMAT, CHECKPOINT_VERSION, EpochMetrics, EvalRecord, PolicyEval, Progress, Trainer, TrainingMetrics,
-    q_targets,
-};
+pub use train::{Trainer, q_targets};
 pub use train_loop::{LoopEnd, LoopHooks, LoopOutcome, LoopPlan, train_loop};
 
 use thiserror::Error;

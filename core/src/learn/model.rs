@@ -8,9 +8,9 @@
 //! (per layer `W` `[inputs][outputs]` row-major, then `b`) with their
 //! sha256.
 
+use super::metrics::TrainingMetrics;
 use super::net::masked_argmax;
 use super::net::{Mlp, argmax};
-use super::train::TrainingMetrics;
 use super::{LearnError, TrainConfig, state_features};
 use crate::executor::{DecisionState, ExecConfig, ExecError, Executor, Method, Selector};
 use crate::geometry::Pose;

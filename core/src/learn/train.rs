@@ -1,188 +1,30 @@
 //! The DQN trainer: epochs of ε-greedy episodes in the executor, replay,
-//! Double-DQN targets, Huber loss, burn's optimizer, checkpoints.
+//! Double-DQN targets, Huber loss, burn's optimizer. Its checkpoints are
+//! in `checkpoint.rs`, what it records in `metrics.rs` and `held_out.rs`.
 
-use super::model::{ModelFile, ObjectMeta, QPolicy, RngState, checked_checkpoint, checkpoint_bytes, write_atomic};
+use super::held_out::held_out_checks;
+use super::model::{ModelFile, QPolicy};
 use super::net::{Mlp, QNet, argmax, masked_argmax, to_vec};
 use super::replay::{self, ReplayBuffer, Transition};
 use super::reward::{self, StepOutcome};
-use super::{LearnError, OptimConfig, OptimizerKind, TrainConfig, bad, state_features};
+use super::{
+    EpochMetrics, EvalRecord, LearnError, OptimConfig, OptimizerKind, PolicyEval, Progress, TrainConfig,
+    TrainingMetrics, bad, state_features,
+};
 use crate::eval::{self, EvalConfig};
 use crate::executor::{EpisodeEnd, ExecConfig, Executor};
 use crate::geometry::Pose;
 use crate::object::Object;
-use burn::module::Module;
 use burn::nn::loss::{HuberLoss, HuberLossConfig, Reduction};
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::momentum::MomentumConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, SgdConfig};
-use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
-
-/// The first word of a checkpoint file.
-pub const CHECKPOINT_FORMAT: &str = "switchpush-dqn-checkpoint";
-/// The checkpoint version this build writes and reads.
-/// Version 2 added the next-state feasibility mask to replay records;
-/// version 1 checkpoints are read with every point feasible.
-pub const CHECKPOINT_VERSION: u32 = 2;
-
-/// A greedy evaluation of the current policy on held-out starts.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct PolicyEval {
-    /// `eval::starts` seed.
-    pub seed: u64,
-    /// Episodes planned and run (fewer when it stopped early).
-    pub planned: usize,
-    pub episodes: usize,
-    pub successes: usize,
-    /// Successes over the episodes planned.
-    pub success_rate: f64,
-    /// Stopped early: more failures than the target allows.
-    pub aborted: bool,
-    pub mean_decisions: f64,
-}
-
-/// The full evaluation summary (the `eval` command's numbers) of a policy.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct EvalRecord {
-    pub seed: u64,
-    pub episodes: usize,
-    pub success_rate: f64,
-    pub decisions_mean: f64,
-    pub decisions_p90: f64,
-    pub path_length_mean: f64,
-    pub angle_path_mean: f64,
-    pub switches_mean: f64,
-    pub sim_time_s_mean: f64,
-    pub out_of_workspace: usize,
-}
-
-impl EvalRecord {
-    /// The record of an evaluation's summary.
-    pub fn of(seed: u64, s: &eval::EvalSummary) -> EvalRecord {
-        EvalRecord {
-            seed,
-            episodes: s.episodes,
-            success_rate: s.success_rate,
-            decisions_mean: s.decisions.mean,
-            decisions_p90: s.decisions.p90,
-            path_length_mean: s.path_length.mean,
-            angle_path_mean: s.angle_path.mean,
-            switches_mean: s.switches.mean,
-            sim_time_s_mean: s.sim_time_s.mean,
-            out_of_workspace: s.out_of_workspace,
-        }
-    }
-}
-
-/// The stopping rule's held-out evaluations after an epoch (module docs,
-/// "Stopping rule"): the screen on `seed + eval_seed_offset` with at most
-/// `⌊(1 − eval_success) · n⌋` failures, then, if it passed, the full
-/// evaluation on `seed + 2 · eval_seed_offset`; `evaluate(episodes, seed,
-/// max_failures)` runs one. Returns the screen, the full evaluation and
-/// whether the full one met `stop_success`. DQN and DDPG-HER share it.
-pub(crate) fn held_out_checks(
-    t: &super::Targets,
-    seed: u64,
-    mut evaluate: impl FnMut(usize, u64, Option<usize>) -> Result<PolicyEval, LearnError>,
-) -> Result<(Option<PolicyEval>, Option<PolicyEval>, bool), LearnError> {
-    let allowed = |rate: f64, k: usize| ((1.0 - rate) * k as f64 + 1e-9).floor() as usize;
-    let pass = |e: &PolicyEval, rate: f64| !e.aborted && e.success_rate >= rate;
-    let screen = if t.screen_episodes > 0 {
-        Some(evaluate(
-            t.screen_episodes,
-            seed.wrapping_add(t.eval_seed_offset),
-            Some(allowed(t.eval_success, t.screen_episodes)),
-        )?)
-    } else {
-        None
-    };
-    if screen.is_some_and(|s| !pass(&s, t.eval_success)) {
-        return Ok((screen, None, false));
-    }
-    let full = evaluate(
-        t.eval_episodes,
-        seed.wrapping_add(t.eval_seed_offset.wrapping_mul(2)),
-        Some(allowed(t.stop_success, t.eval_episodes)),
-    )?;
-    Ok((screen, Some(full), pass(&full, t.stop_success)))
-}
-
-/// One epoch's metrics (the `--log` JSON lines).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpochMetrics {
-    /// 1-based.
-    pub epoch: usize,
-    pub epsilon: f64,
-    pub episodes: usize,
-    pub successes: usize,
-    /// Successes over episodes (ε-greedy, as trained).
-    pub train_success: f64,
-    pub out_of_workspace: usize,
-    pub mean_decisions: f64,
-    /// Mean undiscounted return per episode.
-    pub mean_return: f64,
-    /// Mean Huber loss of the epoch's updates (`None` before the first).
-    pub mean_loss: Option<f64>,
-    /// Mean max_c Q(s, c) over the states the epoch visited.
-    pub mean_max_q: f64,
-    /// Cumulative counts.
-    pub env_steps: u64,
-    pub updates: u64,
-    pub replay: usize,
-    /// Screening / full evaluation run after this epoch, if any.
-    pub screen: Option<PolicyEval>,
-    pub eval: Option<PolicyEval>,
-    /// Wall time (s) of the epoch: all, in the executor (simulation and
-    /// MPC), in the network (acting forward passes and updates), and in
-    /// evaluations. Not part of the deterministic state.
-    pub wall_s: f64,
-    pub env_s: f64,
-    pub net_s: f64,
-    pub eval_s: f64,
-    /// Wall time since the run began (resumes included).
-    pub total_wall_s: f64,
-}
-
-/// Where a run stands against the targets.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
-pub struct Progress {
-    /// First epoch whose training success reached `targets.train_success`.
-    pub train_target_epoch: Option<usize>,
-    /// Wall time (s) at the end of that epoch.
-    pub train_target_wall_s: Option<f64>,
-    /// Epoch after which the held-out evaluation passed.
-    pub targets_met_epoch: Option<usize>,
-    pub last_screen: Option<PolicyEval>,
-    pub last_eval: Option<PolicyEval>,
-    /// The epoch whose network did best on a held-out evaluation (the full
-    /// one counting over a screen of the same rate), and its success: the
-    /// network a run stopped at its cap keeps ([`Trainer::keep_best`]).
-    #[serde(default)]
-    pub best_epoch: Option<usize>,
-    #[serde(default)]
-    pub best_success: Option<f64>,
-}
-
-/// What a model file records about training.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrainingMetrics {
-    pub epochs: usize,
-    pub episodes: u64,
-    pub env_steps: u64,
-    pub updates: u64,
-    pub progress: Progress,
-    pub wall_s: f64,
-    /// The final evaluation, when one was run.
-    pub final_eval: Option<EvalRecord>,
-    pub per_epoch: Vec<EpochMetrics>,
-}
 
 /// Double-DQN (or DQN) targets for a batch: `y_i = r_i` for terminal
 /// transitions, else `r_i + γ Q_target(s′_i, a*_i)` with `a*_i = argmax_c
@@ -226,7 +68,7 @@ pub fn q_targets(
         .collect()
 }
 
-fn make_optimizer(o: &OptimConfig) -> ModuleOptimizer {
+pub(super) fn make_optimizer(o: &OptimConfig) -> ModuleOptimizer {
     let wd = (o.weight_decay > 0.0).then(|| WeightDecayConfig::new(o.weight_decay as f32));
     match o.kind {
         OptimizerKind::Sgd => SgdConfig::new()
@@ -247,69 +89,35 @@ fn make_optimizer(o: &OptimConfig) -> ModuleOptimizer {
     }
 }
 
-fn net_err(what: &str, e: impl std::fmt::Debug) -> LearnError {
-    LearnError::Network(format!("{what}: {e:?}"))
-}
-
 /// Trains a Q-network for one object and executor configuration.
 pub struct Trainer {
-    exec: Executor,
-    config: TrainConfig,
-    seed: u64,
+    pub(super) exec: Executor,
+    pub(super) config: TrainConfig,
+    pub(super) seed: u64,
     scale: [f64; 3],
     device: Device,
     /// Always `Some` between calls (taken while the optimizer steps).
-    online: Option<QNet>,
-    optim: ModuleOptimizer,
+    pub(super) online: Option<QNet>,
+    pub(super) optim: ModuleOptimizer,
     huber: HuberLoss,
     /// The online weights for acting, refreshed lazily after updates.
-    acting: Mlp,
-    acting_fresh: bool,
-    target: Mlp,
-    replay: ReplayBuffer,
-    rng: ChaCha8Rng,
-    epoch: usize,
-    updates: u64,
-    env_steps: u64,
-    episodes: u64,
-    metrics: Vec<EpochMetrics>,
-    progress: Progress,
+    pub(super) acting: Mlp,
+    pub(super) acting_fresh: bool,
+    pub(super) target: Mlp,
+    pub(super) replay: ReplayBuffer,
+    pub(super) rng: ChaCha8Rng,
+    pub(super) epoch: usize,
+    pub(super) updates: u64,
+    pub(super) env_steps: u64,
+    pub(super) episodes: u64,
+    pub(super) metrics: Vec<EpochMetrics>,
+    pub(super) progress: Progress,
     /// The weights of `progress.best_epoch`.
-    best: Option<Mlp>,
+    pub(super) best: Option<Mlp>,
     /// Raised from elsewhere (a worker's cancel) to stop at the next
     /// episode of any phase: training, the held-out checks, the final
     /// evaluation.
     cancel: Option<Arc<AtomicBool>>,
-}
-
-#[derive(Serialize, Deserialize)]
-struct CheckpointBody {
-    format: String,
-    version: u32,
-    object: ObjectMeta,
-    exec: ExecConfig,
-    config: TrainConfig,
-    seed: u64,
-    epoch: usize,
-    updates: u64,
-    env_steps: u64,
-    episodes: u64,
-    rng: RngState,
-    layer_sizes: Vec<usize>,
-    /// burnpack bytes (hex) of the online network, parameter ids included.
-    online: String,
-    /// burnpack bytes (hex) of the optimizer state.
-    optimizer: String,
-    /// Little-endian f32 weights (hex) of the target network.
-    target: String,
-    replay_capacity: usize,
-    replay_next: usize,
-    replay: String,
-    metrics: Vec<EpochMetrics>,
-    progress: Progress,
-    /// Little-endian f32 weights (hex) of the best network so far, if any.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    best: Option<String>,
 }
 
 impl Trainer {
@@ -407,7 +215,7 @@ impl Trainer {
         Pose::new(self.config.goal[0], self.config.goal[1], self.config.goal[2])
     }
 
-    fn online(&self) -> &QNet {
+    pub(super) fn online(&self) -> &QNet {
         self.online
             .as_ref()
             .expect("the online network is present between calls")
@@ -795,124 +603,6 @@ impl Trainer {
             &self.online_weights()?,
             self.scale,
         ))
-    }
-
-    /// Writes everything a resumed run needs to `path` (atomically): the
-    /// first line is `switchpush-dqn-checkpoint <sha256 of the rest>`, the
-    /// rest one JSON document.
-    pub fn save_checkpoint(&self, path: &Path) -> Result<(), LearnError> {
-        let online = self
-            .online()
-            .clone()
-            .into_record()
-            .into_bytes()
-            .map_err(|e| net_err("saving the online network", e))?;
-        let optimizer = self
-            .optim
-            .into_bytes()
-            .map_err(|e| net_err("saving the optimizer", e))?;
-        let body = CheckpointBody {
-            format: CHECKPOINT_FORMAT.into(),
-            version: CHECKPOINT_VERSION,
-            object: ObjectMeta::of(self.exec.object()),
-            exec: *self.exec.config(),
-            config: self.config.clone(),
-            seed: self.seed,
-            epoch: self.epoch,
-            updates: self.updates,
-            env_steps: self.env_steps,
-            episodes: self.episodes,
-            rng: RngState::of(&self.rng),
-            layer_sizes: self.target.sizes(),
-            online: hex::encode(&online[..]),
-            optimizer: hex::encode(&optimizer[..]),
-            target: hex::encode(self.target.to_bytes()),
-            replay_capacity: self.replay.capacity(),
-            replay_next: self.replay.next_slot(),
-            replay: hex::encode(self.replay.to_bytes()),
-            metrics: self.metrics.clone(),
-            progress: self.progress,
-            best: self.best.as_ref().map(|b| hex::encode(b.to_bytes())),
-        };
-        let json = serde_json::to_string(&body).map_err(|e| net_err("serialising the checkpoint", e))?;
-        write_atomic(path, &checkpoint_bytes(CHECKPOINT_FORMAT, json.as_bytes()))
-    }
-
-    /// Continues a run from a checkpoint written by [`save_checkpoint`](Self::save_checkpoint)
-    /// for `object` (another object or push-point set is an error).
-    pub fn resume(path: &Path, object: Object) -> Result<Trainer, LearnError> {
-        let origin = path.display().to_string();
-        let fmt = |message: String| LearnError::Format {
-            path: origin.clone(),
-            what: "checkpoint",
-            message,
-        };
-        let data = std::fs::read(path).map_err(|e| LearnError::Io {
-            path: origin.clone(),
-            message: e.to_string(),
-        })?;
-        let json = checked_checkpoint(&data, CHECKPOINT_FORMAT, &origin, "checkpoint")?;
-        let b: CheckpointBody = serde_json::from_slice(json).map_err(|e| fmt(e.to_string()))?;
-        if b.format != CHECKPOINT_FORMAT {
-            return Err(fmt(format!("format is {:?}", b.format)));
-        }
-        if !(1..=CHECKPOINT_VERSION).contains(&b.version) {
-            return Err(LearnError::Version {
-                path: origin,
-                what: "checkpoint",
-                found: b.version,
-                supported: CHECKPOINT_VERSION,
-            });
-        }
-        b.object.check(&object)?;
-        let mut t = Trainer::new(object, b.exec, b.config, b.seed)?;
-        let unhex = |field: &str, s: &str| hex::decode(s).map_err(|e| fmt(format!("{field}: {e}")));
-        if b.layer_sizes != t.target.sizes() {
-            return Err(fmt(format!(
-                "layer sizes {:?} do not match the configuration's {:?}",
-                b.layer_sizes,
-                t.target.sizes()
-            )));
-        }
-        let skeleton = t.online.take().expect("fresh network");
-        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(unhex("online", &b.online)?))
-            .map_err(|e| fmt(format!("online: {e}")))?;
-        t.online = Some(
-            skeleton
-                .try_load_record(record)
-                .map_err(|e| fmt(format!("online: {e}")))?,
-        );
-        t.optim = make_optimizer(&t.config.optimizer)
-            .from_bytes(Bytes::from_bytes_vec(unhex("optimizer", &b.optimizer)?))
-            .map_err(|e| fmt(format!("optimizer: {e}")))?;
-        t.target = Mlp::from_bytes(&b.layer_sizes, &unhex("target", &b.target)?)?;
-        t.best = match &b.best {
-            Some(h) => Some(Mlp::from_bytes(&b.layer_sizes, &unhex("best", h)?)?),
-            None => None,
-        };
-        t.acting = Mlp::from_burn(t.online())?;
-        t.acting_fresh = true;
-        let actions = t.exec.object().push_points().len();
-        // Version 1 replay records have no next-state masks.
-        let with_masks = b.version >= 2;
-        t.replay = ReplayBuffer::from_bytes(
-            b.replay_capacity,
-            b.replay_next,
-            &unhex("replay", &b.replay)?,
-            actions,
-            with_masks,
-        )?;
-        t.rng = b.rng.restore().map_err(fmt)?;
-        t.epoch = b.epoch;
-        t.updates = b.updates;
-        t.env_steps = b.env_steps;
-        t.episodes = b.episodes;
-        if b.metrics.len() != b.epoch {
-            return Err(fmt(format!("{} epoch metrics for {} epochs", b.metrics.len(), b.epoch)));
-        }
-        t.metrics = b.metrics;
-        t.progress = b.progress;
-        Ok(t)
     }
 }
 

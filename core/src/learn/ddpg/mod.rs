@@ -93,14 +93,20 @@ mod checkpoint;
 mod config;
 pub mod env;
 mod her;
+mod metrics;
 mod model;
+mod parallel;
+mod select;
 mod train;
 
 pub use checkpoint::{DDPG_CHECKPOINT_FORMAT, DDPG_CHECKPOINT_VERSION};
 pub use config::{DdpgConfig, NoiseKind, TARGET_NOISE_CLIP};
 pub use her::{Batch, HerBuffer, HerEpisode};
+pub use metrics::{ChosenActor, DdpgEpochMetrics, DdpgMetrics, DdpgProgress};
 pub use model::{ActorMeta, DDPG_MODEL_FORMAT, DDPG_MODEL_VERSION, DdpgModelFile, DdpgPolicy, OBSERVATION};
-pub use train::{ChosenActor, DdpgEpochMetrics, DdpgMetrics, DdpgProgress, DdpgTrainer, FINALISTS, parallel_map};
+pub use parallel::parallel_map;
+pub use select::FINALISTS;
+pub use train::DdpgTrainer;
 
 use super::{EvalRecord, LearnError, LoopPlan};
 use crate::executor::{Episode, Executor};
@@ -229,7 +235,7 @@ pub fn evaluate(
     threads: usize,
 ) -> Result<(crate::eval::EvalSummary, Vec<crate::eval::EvalEpisode>), LearnError> {
     let starts = crate::eval::starts(exec, config)?;
-    let done = train::parallel_map(&starts, threads, |&(start, seed)| {
+    let done = parallel_map(&starts, threads, |&(start, seed)| {
         simulate_episode(exec, policy, start, config.goal, seed, false)
     });
     let mut out = Vec::with_capacity(starts.len());

@@ -12,8 +12,9 @@ use super::super::LearnError;
 use super::super::model::{ObjectMeta, check_header, checked_weights, sha256_hex, write_atomic};
 use super::super::net::Mlp;
 use super::DdpgConfig;
+use super::DdpgMetrics;
 use super::env::{ACTIONS, Actor, OBS, OBS_POSE_ONLY};
-use super::train::{DdpgMetrics, act};
+use super::train::act;
 use crate::executor::ExecConfig;
 use crate::object::Object;
 use serde::{Deserialize, Serialize};
@@ -248,7 +249,7 @@ impl Actor for DdpgPolicy {
 
 #[cfg(test)]
 mod tests {
-    use super::super::train::DdpgMetrics;
+    use super::super::DdpgMetrics;
     use super::*;
     use rand::SeedableRng;
 

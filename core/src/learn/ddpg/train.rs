@@ -1,17 +1,19 @@
 //! The DDPG-HER trainer: cycles of parallel exploratory rollouts, HER
 //! minibatch updates of the critic and the actor (burn, Flex CPU backend
 //! with autodiff), soft target updates, a greedy test after every epoch,
-//! and the same stopping rule and final evaluation as the DQN's.
+//! and the same stopping rule and final evaluation as the DQN's. Which
+//! actor it keeps is `select.rs`'s, what it records `metrics.rs`'.
 
+use super::super::held_out::held_out_checks;
 use super::super::model::ObjectMeta;
 use super::super::net::{Mlp, QNet, to_vec};
-use super::super::train::{EvalRecord, PolicyEval, held_out_checks};
-use super::super::{LearnError, Targets, bad};
+use super::super::{EvalRecord, LearnError, Targets, bad};
 use super::env::{self, ACTIONS, Actor, HerStep, OBS};
 use super::her::{HerBuffer, HerEpisode};
 use super::model::{DdpgModelFile, DdpgPolicy};
-use super::{DdpgConfig, NoiseKind, TARGET_NOISE_CLIP};
-use crate::eval::{self, EvalConfig};
+use super::select::Finalist;
+use super::{DdpgConfig, DdpgEpochMetrics, DdpgMetrics, DdpgProgress, NoiseKind, TARGET_NOISE_CLIP, parallel_map};
+use crate::eval;
 use crate::executor::{Episode, ExecConfig, Executor};
 use crate::geometry::Pose;
 use crate::object::Object;
@@ -22,142 +24,12 @@ use nalgebra::Point2;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-/// One epoch's metrics (the `--log` JSON lines of `train --method ddpg-her`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DdpgEpochMetrics {
-    /// 1-based.
-    pub epoch: usize,
-    /// Exploratory training episodes and their successes.
-    pub episodes: usize,
-    pub successes: usize,
-    pub train_success: f64,
-    pub out_of_workspace: usize,
-    pub mean_steps: f64,
-    /// Greedy test episodes on fresh starts after the epoch, and their
-    /// success rate (`None` with `test_episodes = 0`).
-    pub test_episodes: usize,
-    pub test_success: Option<f64>,
-    /// Mean losses of the epoch's updates (`None` before the first).
-    pub critic_loss: Option<f64>,
-    pub actor_loss: Option<f64>,
-    /// Mean Q(s, π(s)) over the epoch's minibatches.
-    pub mean_q: Option<f64>,
-    /// Cumulative counts.
-    pub env_steps: u64,
-    pub updates: u64,
-    pub replay: usize,
-    /// The stopping rule's held-out screen and full evaluation after this
-    /// epoch, if run.
-    pub screen: Option<PolicyEval>,
-    pub eval: Option<PolicyEval>,
-    /// Wall time (s): the epoch, its rollouts, its updates, its test and
-    /// held-out evaluations; and since the run began. Not part of the
-    /// deterministic state.
-    pub wall_s: f64,
-    pub rollout_s: f64,
-    pub update_s: f64,
-    pub test_s: f64,
-    pub eval_s: f64,
-    pub total_wall_s: f64,
-}
-
-/// Where a run stands against the targets, and the best model so far.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
-pub struct DdpgProgress {
-    /// First epoch whose greedy test success reached `targets.train_success`.
-    pub test_target_epoch: Option<usize>,
-    pub targets_met_epoch: Option<usize>,
-    pub last_screen: Option<PolicyEval>,
-    pub last_eval: Option<PolicyEval>,
-    /// The epoch whose actor did best on a held-out evaluation (the full
-    /// one counting over the screen), and its success rate: the model a
-    /// run stopped at its cap keeps.
-    pub best_epoch: Option<usize>,
-    pub best_success: Option<f64>,
-    /// A run stopped at its cap: the finalist chosen on fresh starts
-    /// ([`DdpgTrainer::choose_among_finalists`]), its epoch and its success
-    /// there, and how many finalists were compared.
-    #[serde(default)]
-    pub chosen: Option<ChosenActor>,
-}
-
-/// The finalist a run stopped at its cap keeps.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct ChosenActor {
-    pub epoch: usize,
-    /// Its success on the fresh starts.
-    pub success: f64,
-    /// Its best held-out screen.
-    pub screen: f64,
-    pub finalists: usize,
-    pub episodes: usize,
-    pub seed: u64,
-}
-
-/// How many of the best-screened actors a run keeps as finalists.
-pub const FINALISTS: usize = 5;
-
-/// One of the actors a run stopped at its cap chooses among.
-#[derive(Debug, Clone, PartialEq)]
-pub(super) struct Finalist {
-    pub(super) epoch: usize,
-    /// Its held-out success (screen or full evaluation).
-    pub(super) screen: f64,
-    pub(super) actor: Mlp,
-}
-
-/// What a DDPG-HER model file records about training.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DdpgMetrics {
-    pub epochs: usize,
-    pub episodes: u64,
-    pub env_steps: u64,
-    pub updates: u64,
-    pub progress: DdpgProgress,
-    pub wall_s: f64,
-    pub final_eval: Option<EvalRecord>,
-    pub per_epoch: Vec<DdpgEpochMetrics>,
-}
-
 pub(super) fn adam() -> ModuleOptimizer {
     AdamConfig::new().with_epsilon(1e-8).init()
-}
-
-/// Runs `f` on every job, on `threads` threads, the results in job order
-/// (so they do not depend on the thread count).
-pub fn parallel_map<J: Sync, R: Send>(jobs: &[J], threads: usize, f: impl Fn(&J) -> R + Sync) -> Vec<R> {
-    let threads = threads.clamp(1, jobs.len().max(1));
-    if threads == 1 {
-        return jobs.iter().map(&f).collect();
-    }
-    let mut out: Vec<Option<R>> = (0..jobs.len()).map(|_| None).collect();
-    std::thread::scope(|s| {
-        let handles: Vec<_> = (0..threads)
-            .map(|k| {
-                let f = &f;
-                s.spawn(move || {
-                    jobs.iter()
-                        .enumerate()
-                        .skip(k)
-                        .step_by(threads)
-                        .map(|(i, j)| (i, f(j)))
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        for h in handles {
-            // A rollout thread only panics on a bug; re-raise it here.
-            for (i, r) in h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)) {
-                out[i] = Some(r);
-            }
-        }
-    });
-    out.into_iter().flatten().collect()
 }
 
 /// The actor as a policy: `tanh(actor(obs))`, plus exploration when
@@ -308,7 +180,7 @@ pub struct DdpgTrainer {
     /// The second critic, with `twin_critics`.
     pub(super) twin: Option<Twin>,
     pub(super) best: Option<Mlp>,
-    /// The [`FINALISTS`] best held-out actors so far, best first (ties:
+    /// The [`FINALISTS`](super::FINALISTS) best held-out actors so far, best first (ties:
     /// the later epoch first).
     pub(super) finalists: Vec<Finalist>,
     pub(super) buffer: HerBuffer,
@@ -444,14 +316,14 @@ impl DdpgTrainer {
         self.cancel = Some(flag);
     }
 
-    fn check_cancel(&self) -> Result<(), LearnError> {
+    pub(super) fn check_cancel(&self) -> Result<(), LearnError> {
         match &self.cancel {
             Some(f) if f.load(Ordering::SeqCst) => Err(LearnError::Cancelled),
             _ => Ok(()),
         }
     }
 
-    fn goal(&self) -> Pose {
+    pub(super) fn goal(&self) -> Pose {
         Pose::default()
     }
 
@@ -693,178 +565,6 @@ impl DdpgTrainer {
         };
         self.metrics.push(m.clone());
         Ok(m)
-    }
-
-    /// Keeps the current actor as the best when a held-out evaluation beats
-    /// the best so far (a full one ties a screen of the same rate: it saw
-    /// more starts).
-    fn note_best(&mut self, e: &PolicyEval, full: bool) {
-        let better = match self.progress.best_success {
-            None => true,
-            Some(b) => e.success_rate > b || (full && e.success_rate >= b),
-        };
-        if better {
-            self.progress.best_success = Some(e.success_rate);
-            self.progress.best_epoch = Some(self.epoch);
-            self.best = Some(self.acting.clone());
-        }
-        // The finalists: an epoch whose full evaluation ran has its
-        // screen's rate too, and keeps the better of the two once.
-        if let Some(i) = self.finalists.iter().position(|f| f.epoch == self.epoch) {
-            if self.finalists[i].screen > e.success_rate {
-                return;
-            }
-            self.finalists.remove(i);
-        }
-        let at = self.finalists.partition_point(|f| f.screen > e.success_rate);
-        if at < FINALISTS {
-            self.finalists.insert(
-                at,
-                Finalist {
-                    epoch: self.epoch,
-                    screen: e.success_rate,
-                    actor: self.acting.clone(),
-                },
-            );
-            self.finalists.truncate(FINALISTS);
-        }
-    }
-
-    /// For a run stopped at its cap: evaluates each finalist (the
-    /// [`FINALISTS`] best held-out actors) on `episodes` fresh starts
-    /// (seed `seed + 3 · eval_seed_offset`, which neither the screens, the
-    /// full evaluations nor the final one use) and keeps the best (ties:
-    /// the better-screened). Why: the screens reuse the same 30 starts,
-    /// so over hundreds of them the best is largely luck on those starts
-    /// (on T, 2 400 epochs, the best screen, 0.933, was an actor whose
-    /// full evaluation had already failed 13 of its first 32 starts;
-    /// BENCHMARKS.md, "DDPG-HER: the network's size"). Does nothing when
-    /// the targets were met or there are no finalists.
-    pub fn choose_among_finalists(&mut self, episodes: usize) -> Result<(), LearnError> {
-        if self.targets_met() || self.finalists.is_empty() || episodes == 0 {
-            return Ok(());
-        }
-        let seed = self.seed.wrapping_add(self.targets.eval_seed_offset.wrapping_mul(3));
-        let starts = self.held_out_starts(episodes, seed)?;
-        let mut chosen: Option<(usize, f64)> = None;
-        for (i, f) in self.finalists.iter().enumerate() {
-            self.check_cancel()?;
-            let ok = self
-                .greedy_episodes(&f.actor, &starts)?
-                .iter()
-                .filter(|e| e.success)
-                .count();
-            let rate = ok as f64 / episodes as f64;
-            if chosen.is_none_or(|(_, best)| rate > best) {
-                chosen = Some((i, rate));
-            }
-        }
-        if let Some((i, rate)) = chosen {
-            let f = &self.finalists[i];
-            self.best = Some(f.actor.clone());
-            self.progress.best_epoch = Some(f.epoch);
-            self.progress.chosen = Some(ChosenActor {
-                epoch: f.epoch,
-                success: rate,
-                screen: f.screen,
-                finalists: self.finalists.len(),
-                episodes,
-                seed,
-            });
-        }
-        Ok(())
-    }
-
-    /// The starts and simulator seeds of a held-out evaluation with `seed`
-    /// (`eval::starts`, with this run's goal and start margin).
-    fn held_out_starts(&self, episodes: usize, seed: u64) -> Result<Vec<(Pose, u64)>, LearnError> {
-        let config = EvalConfig {
-            episodes,
-            seed,
-            goal: self.goal(),
-            start_margin: self.config.start_margin,
-        };
-        Ok(eval::starts(&self.exec, &config)?)
-    }
-
-    /// Greedy episodes of `actor` from `starts`, on the rollout threads, in
-    /// the starts' order.
-    fn greedy_episodes(&self, actor: &Mlp, starts: &[(Pose, u64)]) -> Result<Vec<Episode>, LearnError> {
-        let goal = self.goal();
-        parallel_map(starts, self.config.rollout_threads, |&(start, s)| {
-            simulate(&self.exec, &self.config, actor, start, goal, s, false).map(|(e, _)| e)
-        })
-        .into_iter()
-        .collect()
-    }
-
-    /// Greedy evaluation of the current actor on `eval::starts` with
-    /// `seed` (the DQN's held-out starts for the same seed), stopping once
-    /// failures exceed `max_failures`.
-    pub fn evaluate_policy(
-        &self,
-        episodes: usize,
-        seed: u64,
-        max_failures: Option<usize>,
-    ) -> Result<PolicyEval, LearnError> {
-        let starts = self.held_out_starts(episodes, seed)?;
-        let (mut run, mut ok, mut failures, mut steps, mut aborted) = (0, 0, 0, 0, false);
-        // In chunks of the thread count, so an early stop wastes little.
-        for chunk in starts.chunks(self.config.rollout_threads.max(1)) {
-            self.check_cancel()?;
-            for e in self.greedy_episodes(&self.acting, chunk)? {
-                run += 1;
-                steps += e.control_steps;
-                if e.success {
-                    ok += 1;
-                } else {
-                    failures += 1;
-                }
-            }
-            if max_failures.is_some_and(|m| failures > m) {
-                aborted = true;
-                break;
-            }
-        }
-        Ok(PolicyEval {
-            seed,
-            planned: episodes,
-            episodes: run,
-            successes: ok,
-            success_rate: ok as f64 / episodes.max(1) as f64,
-            aborted,
-            mean_decisions: steps as f64 / run.max(1) as f64,
-        })
-    }
-
-    /// The model a run ending now keeps: the current actor when the
-    /// targets were met or no held-out evaluation ran, else the best one
-    /// seen, and which epoch that was.
-    fn kept(&self) -> (Mlp, usize) {
-        match (&self.best, self.progress.best_epoch) {
-            (Some(b), Some(epoch)) if !self.targets_met() => (b.clone(), epoch),
-            _ => (self.acting.clone(), self.epoch),
-        }
-    }
-
-    /// The epoch whose actor [`model_file`](Self::model_file) writes.
-    pub fn kept_epoch(&self) -> usize {
-        self.kept().1
-    }
-
-    /// The full evaluation (120 episodes, `eval::evaluate`'s numbers) of the
-    /// model this run keeps.
-    pub fn final_evaluation(&self, episodes: usize, seed: u64) -> Result<EvalRecord, LearnError> {
-        let (actor, _) = self.kept();
-        let starts = self.held_out_starts(episodes, seed)?;
-        self.check_cancel()?;
-        let out: Vec<_> = self
-            .greedy_episodes(&actor, &starts)?
-            .iter()
-            .zip(&starts)
-            .map(|(e, &(start, s))| eval::EvalEpisode::of(start, s, e))
-            .collect();
-        Ok(EvalRecord::of(seed, &eval::summarise(&out)))
     }
 
     /// The training metrics so far.
