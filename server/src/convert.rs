@@ -257,6 +257,7 @@ macro_rules! train_config_in_module {
                 eval_episodes: x.eval_episodes,
                 max_epochs: x.max_epochs,
                 eval_seed_offset: x.eval_seed_offset,
+                confirm_episodes: x.confirm_episodes,
             }),
             eval_episodes: $c.eval_episodes,
             eval_seed: $c.eval_seed,

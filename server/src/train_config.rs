@@ -124,6 +124,7 @@ impl TrainConfig {
                 ("screen_episodes", t.screen_episodes),
                 ("eval_episodes", t.eval_episodes),
                 ("max_epochs", t.max_epochs),
+                ("confirm_episodes", t.confirm_episodes),
             ] {
                 put(&mut tm, k, v);
             }
@@ -210,6 +211,7 @@ mod tests {
                 eval_episodes: Some(40),
                 max_epochs: Some(77),
                 eval_seed_offset: Some(99),
+                confirm_episodes: Some(60),
             }),
             eval_episodes: Some(5),
             eval_seed: Some(11),
@@ -283,7 +285,7 @@ mod tests {
         let t = c.targets;
         assert_eq!([t.train_success, t.eval_success, t.stop_success], [0.6, 0.9, 0.92]);
         assert_eq!((t.screen_episodes, t.eval_episodes, t.max_epochs), (10, 40, 77));
-        assert_eq!(t.eval_seed_offset, 99);
+        assert_eq!((t.eval_seed_offset, t.confirm_episodes), (99, 60));
         assert_eq!((eval_episodes, eval_seed), (Some(5), Some(11)));
         // Nothing given: every default, as an empty config_json.
         let empty = TrainConfig::default().to_task_json("train.config").unwrap().to_string();
@@ -342,6 +344,15 @@ mod tests {
                 })
             })),
             "train.config.targets.max_epochs"
+        );
+        assert_eq!(
+            field(with(|c| {
+                c.targets = Some(TrainTargets {
+                    confirm_episodes: Some(10_001),
+                    ..Default::default()
+                })
+            })),
+            "train.config.targets.confirm_episodes"
         );
         assert_eq!(
             field(with(|c| {

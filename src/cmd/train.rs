@@ -197,6 +197,9 @@ fn message(m: &EpochMetrics) -> String {
     if let Some(e) = m.eval.or(m.screen) {
         s.push_str(&format!(" eval {}/{}", e.successes, e.planned));
     }
+    if let Some(e) = m.confirm {
+        s.push_str(&format!(" confirm {}/{}", e.successes, e.planned));
+    }
     s
 }
 

@@ -113,8 +113,20 @@ pub struct Targets {
     /// default 200).
     pub max_epochs: usize,
     /// The screening starts use `eval::starts` with seed `seed + eval_seed_offset`,
-    /// the full evaluation `seed + 2 · eval_seed_offset`.
+    /// the full evaluation `seed + 2 · eval_seed_offset`, the confirmation
+    /// `seed + 4 · eval_seed_offset` (`3 ·` is DDPG-HER's choice among
+    /// finalists).
     pub eval_seed_offset: u64,
+    /// When the full evaluation has reached `stop_success`, a confirmation
+    /// on this many other held-out starts must reach it too before
+    /// training stops (at most `⌊(1 − stop_success) · n⌋` failures,
+    /// stopping at the first over); 0 to
+    /// [`TrainConfig::MAX_EVAL_EPISODES`] (10 000), 0 for none (default
+    /// 0; DDPG-HER's: 120). Why: the full evaluation's starts are the
+    /// same after every epoch, so the first actor to pass them is in part
+    /// chosen for luck on them; starts that chose nothing measure it
+    /// without that bias (BENCHMARKS.md, "DDPG-HER: the stopping rule").
+    pub confirm_episodes: usize,
 }
 
 impl Default for Targets {
@@ -127,6 +139,7 @@ impl Default for Targets {
             eval_episodes: 120,
             max_epochs: 200,
             eval_seed_offset: 1_000_000,
+            confirm_episodes: 0,
         }
     }
 }
@@ -493,6 +506,12 @@ impl TrainConfig {
         range("targets.screen_episodes", t.screen_episodes, 0, Self::MAX_EVAL_EPISODES)?;
         range("targets.eval_episodes", t.eval_episodes, 1, Self::MAX_EVAL_EPISODES)?;
         range("targets.max_epochs", t.max_epochs, 1, Self::MAX_EPOCHS)?;
+        range(
+            "targets.confirm_episodes",
+            t.confirm_episodes,
+            0,
+            Self::MAX_EVAL_EPISODES,
+        )?;
         Ok(())
     }
 

@@ -30,6 +30,11 @@ pub struct EpochMetrics {
     /// Screening / full evaluation run after this epoch, if any.
     pub screen: Option<PolicyEval>,
     pub eval: Option<PolicyEval>,
+    /// The confirmation on other held-out starts after a full evaluation
+    /// that passed ([`Targets::confirm_episodes`](crate::learn::Targets::confirm_episodes)), if run; absent from
+    /// older records.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confirm: Option<PolicyEval>,
     /// Wall time (s) of the epoch: all, in the executor (simulation and
     /// MPC), in the network (acting forward passes and updates), and in
     /// evaluations. Not part of the deterministic state.

@@ -62,8 +62,11 @@
 //! failure). Training stops when the 120-episode evaluation reaches
 //! `targets.stop_success` (0.975: a margin over the 0.95 target, because
 //! stopping at the first evaluation that crosses a noisy threshold
-//! over-estimates the policy), or at `targets.max_epochs`. The command line
-//! then reports one more evaluation on 120 fresh starts.
+//! over-estimates the policy), or at `targets.max_epochs`. With
+//! `targets.confirm_episodes` (default 0; DDPG-HER's 120) a confirmation
+//! on other held-out starts (seed `seed + 4e6`) must reach
+//! `stop_success` too. The command line then reports one more evaluation
+//! on 120 fresh starts.
 //!
 //! **Defaults and the paper's settings.** Measured on this project's
 //! simulator (T, seed 1, 100 epochs), the paper's settings (Table 2's 10-10

@@ -426,12 +426,13 @@ impl Trainer {
             self.progress.train_target_epoch = Some(self.epoch);
             self.progress.train_target_wall_s = Some(total_before + before_eval);
         }
-        let (mut screen, mut full) = (None, None);
+        let (mut screen, mut full, mut confirm) = (None, None, None);
         let t4 = Instant::now();
         if check_targets && self.progress.train_target_epoch.is_some() && self.progress.targets_met_epoch.is_none() {
             let t = self.config.targets;
-            let (s, f, met) = held_out_checks(&t, self.seed, |n, seed, max| self.evaluate_policy(n, seed, max))?;
-            (screen, full) = (s, f);
+            let c = held_out_checks(&t, self.seed, |n, seed, max| self.evaluate_policy(n, seed, max))?;
+            let (s, f, met) = (c.screen, c.full, c.met);
+            (screen, full, confirm) = (s, f, c.confirm);
             for (e, is_full) in [(s, false), (f, true)] {
                 if let Some(e) = e {
                     if is_full {
@@ -464,6 +465,7 @@ impl Trainer {
             replay: self.replay.len(),
             screen,
             eval: full,
+            confirm,
             wall_s,
             env_s,
             net_s,

@@ -166,4 +166,9 @@ pub struct TrainTargets {
     /// Offset of the held-out starts' seeds from the task's seed; default
     /// 1000000.
     pub eval_seed_offset: Option<u64>,
+    /// Once the full evaluation has reached `stop_success`, a confirmation
+    /// on this many other held-out starts must reach it too; 0 to 10000, 0
+    /// for none; default 0.
+    #[schema(maximum = 10000)]
+    pub confirm_episodes: Option<u32>,
 }

@@ -6,10 +6,10 @@
 //! paper used (Sec. 4.2, "DDPG-HER"): actor and critic MLPs, Adam at
 //! 1e-3, γ = 0.98, polyak 0.95, batch 256, `future` relabelling with
 //! k = 4, Gaussian action noise 0.2 plus 30 % uniform random actions,
-//! target values clipped to `[−1/(1−γ), 0]`. Where the defaults depart
-//! from it (the network's size, the learning rates and τ, n-step
-//! returns, the action penalty, the rollouts per cycle), the field says
-//! so and why; [`DdpgConfig::paper`] keeps baselines' own.
+//! target values clipped to `[−1/(1−γ), 0]`, three hidden layers of 256.
+//! Where the defaults depart from it (the learning rates and τ, n-step
+//! returns, the action penalty, the rollouts per cycle), the field says so
+//! and why; [`DdpgConfig::paper`] keeps baselines' own.
 
 use super::super::{LearnError, bad};
 use serde::{Deserialize, Serialize};
@@ -35,15 +35,18 @@ pub enum NoiseKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DdpgConfig {
-    /// Hidden widths of the actor and of the critic (default 256, 256;
-    /// baselines: 3 × 256, the `paper` preset). 1 to 4 layers of 1 to
-    /// 512. The network's size was what held DDPG-HER back here: on L,
-    /// seed 1, the greedy test success of epochs 451–600 was 0.092 at
-    /// 64-64, 0.343 at 128-128 and 0.635 at 256-256, and only 256-256
-    /// met the 0.9 held-out target (at epoch 762; 128-128 levelled off
-    /// at about 0.74 by epoch 2 400). An epoch of 256-256 costs about
-    /// three times one of 128-128, and it still did better in the same
-    /// wall time (BENCHMARKS.md, "DDPG-HER: the network's size").
+    /// Hidden widths of the actor and of the critic, 1 to 4 layers of 1
+    /// to 512 (default 3 × 256, as baselines and the `paper` preset). The
+    /// network's size was what held DDPG-HER back here: on L, seed 1, the
+    /// greedy test success of epochs 451–600 was 0.092 at 64-64, 0.343 at
+    /// 128-128 and 0.635 at 256-256 (BENCHMARKS.md, "DDPG-HER: the
+    /// network's size"), and 256-256 levelled off at about 0.88 on fresh
+    /// starts however long it trained (out to 1 500 epochs). 3 × 256
+    /// learns faster per epoch (greedy test success of epochs 301–450:
+    /// 0.73 against 0.53 on T) and goes on past 0.9: 0.960 (T) and 0.935
+    /// (L) on 480 fresh starts at epoch 700. An epoch costs about 2.7
+    /// times one of 256-256 (BENCHMARKS.md, "DDPG-HER with the
+    /// baselines' 3 × 256 network").
     pub hidden: Vec<usize>,
     /// Adam learning rates of the actor and the critic, in (0, 1]
     /// (default 3e-4 each; baselines: 1e-3). At 1e-3 with τ = 0.05 a run
@@ -146,7 +149,7 @@ pub struct DdpgConfig {
 impl Default for DdpgConfig {
     fn default() -> Self {
         DdpgConfig {
-            hidden: vec![256, 256],
+            hidden: vec![256, 256, 256],
             actor_lr: 3e-4,
             critic_lr: 3e-4,
             gamma: 0.98,

@@ -34,6 +34,11 @@ pub struct DdpgEpochMetrics {
     /// epoch, if run.
     pub screen: Option<PolicyEval>,
     pub eval: Option<PolicyEval>,
+    /// The confirmation on other held-out starts after a full evaluation
+    /// that passed ([`Targets::confirm_episodes`](crate::learn::Targets::confirm_episodes)), if run; absent from
+    /// older records.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confirm: Option<PolicyEval>,
     /// Wall time (s): the epoch, its rollouts, its updates, its test and
     /// held-out evaluations; and since the run began. Not part of the
     /// deterministic state.

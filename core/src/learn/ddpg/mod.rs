@@ -70,8 +70,11 @@
 //! exploration is far noisier): once a test has reached
 //! `targets.train_success`, a 30-episode held-out screen and a
 //! 120-episode evaluation follow each epoch, and training stops when the
-//! evaluation reaches `targets.stop_success` (0.9 by default,
-//! [`DdpgTrainer::default_targets`]). Before the trigger, a screen runs
+//! evaluation reaches `targets.stop_success` and a 120-episode
+//! confirmation on other starts reaches it too (0.9 on the screen, 0.95
+//! on the other two by default, [`DdpgTrainer::default_targets`]: the
+//! actor that first passes the same 120 starts is in part chosen by its
+//! luck on them). Before the trigger, a screen runs
 //! every [`DdpgConfig::screen_every`] epochs. A run stopped by its cap
 //! compares its [`FINALISTS`] best held-out actors on fresh starts and
 //! keeps the best of them ([`DdpgTrainer::choose_among_finalists`]).

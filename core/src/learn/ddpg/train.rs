@@ -195,18 +195,24 @@ pub struct DdpgTrainer {
 }
 
 impl DdpgTrainer {
-    /// The default targets of DDPG-HER training: the issue's 0.9 on
-    /// held-out starts (the DQN's are 0.95 and 0.975), the same counts,
-    /// and a cap of 1 200 epochs (the DQN's: 200). With the default
-    /// configuration T met these targets at epoch 689 and L at 762, and
-    /// 200 epochs reach a held-out success of about 0.1 at most; an epoch takes
-    /// about 2.5 s, so a train task with no epoch count ends within about
-    /// an hour, met or capped (BENCHMARKS.md, "DDPG-HER: the network's
-    /// size").
+    /// The default targets of DDPG-HER training: the issue's 0.9 on the
+    /// 30-start screen, then 0.95 on the 120-start evaluation and again
+    /// on a 120-start confirmation on other starts, and a cap of 1 200
+    /// epochs (the DQN's: 200). The margin and the confirmation because
+    /// an actor is in part chosen by its luck on the starts that stop the
+    /// run, and DDPG-HER's actors differ widely from one epoch to the
+    /// next: with 0.9 and no confirmation, 3 × 256 stopped at epoch 471
+    /// on T and on L and measured 0.865 and 0.898 on 480 fresh starts;
+    /// with 0.925 twice, at epochs 535 (T) and 517 (L), 0.873 and 0.913;
+    /// with these targets, at epochs 612 (T) and 620 (L), 0.925 and 0.927
+    /// (BENCHMARKS.md, "DDPG-HER: the stopping rule"). An epoch takes
+    /// about 3.5–5 s, so a train task with no epoch count ends within
+    /// about 90 minutes, met or capped.
     pub fn default_targets() -> Targets {
         Targets {
             eval_success: 0.9,
-            stop_success: 0.9,
+            stop_success: 0.95,
+            confirm_episodes: 120,
             max_epochs: 1200,
             ..Targets::default()
         }
@@ -503,11 +509,12 @@ impl DdpgTrainer {
             self.progress.test_target_epoch = Some(self.epoch);
         }
         let t3 = Instant::now();
-        let (mut screen, mut full) = (None, None);
+        let (mut screen, mut full, mut confirm) = (None, None, None);
         if check_targets && self.progress.test_target_epoch.is_some() && !self.targets_met() {
             let t = self.targets;
-            let (s, f, met) = held_out_checks(&t, self.seed, |n, seed, max| self.evaluate_policy(n, seed, max))?;
-            (screen, full) = (s, f);
+            let c = held_out_checks(&t, self.seed, |n, seed, max| self.evaluate_policy(n, seed, max))?;
+            let (s, f, met) = (c.screen, c.full, c.met);
+            (screen, full, confirm) = (s, f, c.confirm);
             for (e, is_full) in [(s, false), (f, true)] {
                 if let Some(e) = e {
                     if is_full {
@@ -556,6 +563,7 @@ impl DdpgTrainer {
             replay: self.buffer.len(),
             screen,
             eval: full,
+            confirm,
             wall_s,
             rollout_s,
             update_s,
