@@ -13,6 +13,8 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use switchpush_core::eval::{self, EvalConfig};
 use switchpush_core::executor::{ExecConfig, Executor};
 use switchpush_core::learn::ddpg::{self, DdpgConfig, DdpgTrainer, parallel_map};
@@ -237,26 +239,71 @@ pub fn bar(len: u64) -> ProgressBar {
 }
 
 /// Every run of the plan (training what is missing), then the CSV and the
-/// plots.
+/// plots. The runs train side by side, as many at a time as the plan has
+/// threads, each on one thread (a run's updates keep one core busy, and
+/// its results do not depend on its threads), DDPG-HER's long runs first.
 pub fn run(plan: &Plan, dir: &Path) -> Result<Vec<RunRecord>> {
     let total: usize =
         plan.objects.len() * plan.seeds.len() * Method::ALL.iter().map(|&m| epochs_of(plan, m)).sum::<usize>();
     let pb = bar(total as u64);
-    let mut runs = Vec::new();
+    let mut jobs = Vec::new();
     for object in &plan.objects {
         for &method in &Method::ALL {
             for &seed in &plan.seeds {
-                runs.push(
-                    train_run(plan, dir, object, method, seed, &pb)
-                        .with_context(|| format!("fig8 run {}", key(object, method, seed)))?,
-                );
+                jobs.push((object.as_str(), method, seed));
             }
         }
     }
+    let mut order: Vec<usize> = (0..jobs.len()).collect();
+    order.sort_by_key(|&i| jobs[i].1 != Method::DdpgHer);
+    let one = Plan {
+        threads: 1,
+        ..plan.clone()
+    };
+    let runs = side_by_side(&jobs, &order, plan.threads, |&(object, method, seed)| {
+        train_run(&one, dir, object, method, seed, &pb)
+            .with_context(|| format!("fig8 run {}", key(object, method, seed)))
+    })
+    .into_iter()
+    .collect::<Result<Vec<_>>>()?;
     pb.finish_and_clear();
     write_figures(plan, dir, &runs)?;
     println!("fig8: {} runs; curves in {}", runs.len(), dir.join("fig8").display());
     Ok(runs)
+}
+
+/// Runs `f` on every job, `threads` at a time, taking them in `order`
+/// (indices into `jobs`); the results in job order. After an error no
+/// further job starts, and the error is among the results.
+fn side_by_side<J: Sync, R: Send>(
+    jobs: &[J],
+    order: &[usize],
+    threads: usize,
+    f: impl Fn(&J) -> Result<R> + Sync,
+) -> Vec<Result<R>> {
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let slots: Vec<Mutex<Option<Result<R>>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
+    std::thread::scope(|s| {
+        for _ in 0..threads.clamp(1, jobs.len().max(1)) {
+            s.spawn(|| {
+                while !failed.load(Ordering::Relaxed) {
+                    let Some(&i) = order.get(next.fetch_add(1, Ordering::Relaxed)) else {
+                        break;
+                    };
+                    let r = f(&jobs[i]);
+                    if r.is_err() {
+                        failed.store(true, Ordering::Relaxed);
+                    }
+                    *slots[i].lock().unwrap_or_else(|p| p.into_inner()) = Some(r);
+                }
+            });
+        }
+    });
+    slots
+        .into_iter()
+        .filter_map(|m| m.into_inner().unwrap_or_else(|p| p.into_inner()))
+        .collect()
 }
 
 /// Mean, low and high over seeds of the curves' y at each epoch, with x
@@ -325,4 +372,30 @@ fn write_figures(plan: &Plan, dir: &Path, runs: &[RunRecord]) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn side_by_side_keeps_job_order_and_starts_nothing_after_an_error() {
+        let jobs: Vec<u64> = (0..7).collect();
+        let order: Vec<usize> = (0..7).rev().collect();
+        let out = side_by_side(&jobs, &order, 2, |&j| Ok(j * 10));
+        let out = out.into_iter().collect::<Result<Vec<_>>>().unwrap();
+        assert_eq!(out, vec![0, 10, 20, 30, 40, 50, 60]);
+        // One at a time, in `order` (6, 5, 4, ...): job 4 fails, so 3 ran.
+        let ran = AtomicUsize::new(0);
+        let out = side_by_side(&jobs, &order, 1, |&j| {
+            ran.fetch_add(1, Ordering::Relaxed);
+            if j == 4 {
+                anyhow::bail!("job 4 failed");
+            }
+            Ok(j)
+        });
+        assert_eq!((ran.load(Ordering::Relaxed), out.len()), (3, 3));
+        let e = out.into_iter().collect::<Result<Vec<_>>>().unwrap_err();
+        assert_eq!(e.to_string(), "job 4 failed");
+    }
 }

@@ -7,7 +7,8 @@
 //! Every run is a file in `DIR` (`fig8/runs/*.json` with the run's curve,
 //! `models/*` with its model; `fig10/cases/*.json`); a rerun skips the
 //! runs whose files exist, so an interrupted `repro` resumes where it
-//! stopped. `--quick` trains one seed for fewer epochs (the figures are
+//! stopped. The training runs go two at a time, one per core, DDPG-HER's
+//! first. `--quick` trains one seed for fewer epochs (the figures are
 //! then a preview, and the report says so).
 
 mod fig10;
@@ -49,8 +50,8 @@ pub struct ReproArgs {
     /// Epochs of each SP-MPC and SP-PP run [default: 20; 8 with --quick].
     #[arg(long = "dqn-epochs")]
     dqn_epochs: Option<usize>,
-    /// Epochs of each DDPG-HER run [default: 100; 20 with --quick, so that
-    /// the quick run stays within 10 minutes with the 256-256 networks].
+    /// Epochs of each DDPG-HER run [default: 100; 12 with --quick, so that
+    /// the quick run stays within 10 minutes with the 3 × 256 networks].
     #[arg(long = "ddpg-epochs")]
     ddpg_epochs: Option<usize>,
     /// Greedy evaluation episodes after every epoch, the curves' y
@@ -145,7 +146,8 @@ pub struct Plan {
     pub curve_episodes: usize,
     /// `eval::starts` seed of the curves' held-out starts.
     pub curve_seed: u64,
-    /// Rollout and evaluation threads.
+    /// Threads: training runs side by side (each on one thread), and
+    /// Fig. 10's evaluations.
     pub threads: usize,
 }
 
@@ -162,7 +164,7 @@ impl Plan {
                     .collect()
             }),
             dqn_epochs: a.dqn_epochs.unwrap_or(if q { 8 } else { 20 }),
-            ddpg_epochs: a.ddpg_epochs.unwrap_or(if q { 20 } else { 100 }),
+            ddpg_epochs: a.ddpg_epochs.unwrap_or(if q { 12 } else { 100 }),
             curve_episodes: a.curve_episodes.unwrap_or(if q { 20 } else { 30 }),
             curve_seed: 424_242,
             threads: 2,
